@@ -1,0 +1,1 @@
+"""The ``montescan`` command line: every pipeline without a server."""

@@ -1,0 +1,1 @@
+"""MonteScan domain layer: engine, pipelines, I/O, evaluation, simulators. No web code."""

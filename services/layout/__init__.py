@@ -1,0 +1,1 @@
+"""MonteRoom: 3D room layout from one image (planes -> corners -> polygon proposals -> MCTS)."""
