@@ -35,6 +35,17 @@ class Settings(BaseSettings):
     job_time_limit_s: int = Field(1800, description="Hard time limit of one job.")
     job_max_attempts: int = Field(3, description="Attempts before a job that kills workers fails.")
 
+    job_heartbeat_s: float = Field(2.0, description="How often a running job proves its worker is alive.")
+    job_stale_after_s: float = Field(30.0, description="A running job without a heartbeat this long is re-queued.")
+    job_requeue_after_s: float = Field(600.0, description="A queued job untouched this long is published again.")
+    progress_interval_s: float = Field(0.5, description="Least time between progress writes and cancellation reads.")
+    queue_prefix: str = Field("", description="Prefix of queue names and Redis keys (isolates shared brokers).")
+    public_url: str = Field("", description="Base URL of the API in webhook links; empty: http://host:port.")
+    webhook_timeout_s: float = Field(5.0, description="Connect and read timeout of one webhook delivery.")
+    webhook_max_attempts: int = Field(8, description="Deliveries of one webhook event before giving up.")
+    webhook_retry_base_s: float = Field(5.0, description="First retry delay; doubles per attempt, with jitter.")
+    webhook_max_response_bytes: int = Field(65536, description="Largest webhook response body read.")
+
     mcts_iterations: int = Field(500, description="Default MCTS iterations (the paper's N).")
     mcts_seconds: float = Field(120.0, description="Default wall-clock budget of one search.")
     resolution_m: float = Field(0.05, description="Default density-map resolution, metres per pixel.")

@@ -1,0 +1,223 @@
+"""Room segmenter: a small U-Net from a density map to room-interior and room-boundary maps, and the
+extraction of room instances at several thresholds (MonteFloor's room segments, Sec. "Generating Room
+Proposals"; the paper uses Mask R-CNN, here a U-Net without torchvision).
+
+Instances: a pixel is a room pixel when ``interior > 0.5``; seeds are the room pixels with
+``boundary < t``; each seed component is grown back over the room pixels by watershed on the boundary
+map. A low ``t`` splits rooms (over-segmentation), a high ``t`` merges them (under-segmentation); the
+masks of all thresholds, deduplicated, are alternatives for the search to choose among.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as nnf
+from scipy import ndimage
+from skimage.segmentation import watershed
+from torch import nn
+
+from models.metric import load_checkpoint, prepare_density
+from services.errors import InputError, ModelError
+
+WEIGHTS = Path(__file__).resolve().parent / "weights" / "segmenter.pt"
+THRESHOLDS = (0.2, 0.4, 0.6, 0.8)
+MAX_PIXELS = 16_000_000
+
+
+def _double_conv(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, 3, padding=1, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(c_out, c_out, 3, padding=1, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+    )
+
+
+class RoomSegmenter(nn.Module):
+    """U-Net: density (B, 1, H, W) in [0, 1] -> logits (B, 2, H, W) of (room interior, room boundary); any H, W."""
+
+    def __init__(self, width: int = 16, levels: int = 4) -> None:
+        super().__init__()
+        self.width, self.levels = width, levels
+        chans = [width * 2**i for i in range(levels + 1)]
+        self.down = nn.ModuleList([_double_conv(1, chans[0])])
+        self.down.extend(_double_conv(chans[i], chans[i + 1]) for i in range(levels))
+        self.up = nn.ModuleList(_double_conv(chans[i + 1] + chans[i], chans[i]) for i in reversed(range(levels)))
+        self.out = nn.Conv2d(chans[0], 2, 1)
+
+    def forward(self, density: torch.Tensor) -> torch.Tensor:
+        if density.dim() != 4 or density.shape[1] != 1:
+            raise InputError(f"segmenter wants a density map of shape (B, 1, H, W), got {tuple(density.shape)}")
+        h, w = density.shape[-2:]
+        step = 2**self.levels
+        x = nnf.pad(prepare_density(density), (0, (-w) % step, 0, (-h) % step))
+        skips = []
+        for i, block in enumerate(self.down):
+            x = block(x if i == 0 else nnf.max_pool2d(x, 2))
+            skips.append(x)
+        skips.pop()
+        for block in self.up:
+            skip = skips.pop()
+            x = block(torch.cat([nnf.interpolate(x, size=skip.shape[-2:], mode="nearest"), skip], dim=1))
+        return self.out(x)[..., :h, :w]
+
+
+_LOCK = threading.Lock()
+_CACHE: dict[tuple[str, str], tuple[RoomSegmenter, dict]] = {}
+
+
+def load_segmenter(device: torch.device | str | None = None, path: Path | None = None) -> RoomSegmenter:
+    """The shipped segmenter in eval mode on ``device`` (default: CUDA if present), loaded once per process.
+
+    ``network.metres_per_pixel`` holds the typical resolution of its training maps (None if unknown).
+    """
+    from services.device import default_device
+
+    path = Path(path) if path is not None else WEIGHTS
+    device = torch.device(device) if device is not None else default_device()
+    key = (str(path.resolve()), str(device))
+    with _LOCK:
+        if key not in _CACHE:
+            checkpoint = load_checkpoint(path, "segmenter")
+            network = RoomSegmenter(**checkpoint.get("config", {}))
+            try:
+                network.load_state_dict(checkpoint["state_dict"])
+            except (RuntimeError, KeyError, TypeError) as exc:
+                raise ModelError(f"segmenter weights at {path} do not fit the network: {exc}") from exc
+            network.eval().requires_grad_(False)
+            network.metres_per_pixel = checkpoint.get("metres_per_pixel")
+            _CACHE[key] = (network.to(device), checkpoint)
+        return _CACHE[key][0]
+
+
+def _check_density(density: np.ndarray) -> np.ndarray:
+    density = np.asarray(density)
+    if density.ndim != 2 or min(density.shape) < 8:
+        raise InputError(f"density map must be a 2D array of at least 8x8 pixels, got shape {density.shape}")
+    if density.size > MAX_PIXELS:
+        from services.errors import LimitExceeded
+
+        raise LimitExceeded(f"density map of {density.size} pixels exceeds the segmenter's limit of {MAX_PIXELS}")
+    density = density.astype(np.float32)
+    if not np.isfinite(density).all():
+        raise InputError("density map holds NaN or infinite values")
+    return np.clip(density, 0.0, 1.0)
+
+
+@torch.no_grad()
+def predict_maps(
+    density: np.ndarray,
+    network: RoomSegmenter | None = None,
+    metres_per_pixel: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Density (H, W) in [0, 1] -> (interior, boundary) probabilities (H, W) float32.
+
+    With ``metres_per_pixel`` the map is resampled to the network's training resolution and back.
+    """
+    density = _check_density(density)
+    network = network if network is not None else load_segmenter()
+    h, w = density.shape
+    image = density
+    train_mpp = getattr(network, "metres_per_pixel", None)
+    scale = metres_per_pixel / train_mpp if metres_per_pixel and train_mpp else 1.0
+    if abs(scale - 1.0) > 0.1:
+        size = (max(8, round(w * scale)), max(8, round(h * scale)))
+        # a max-filter before shrinking keeps thin walls visible
+        if scale < 1.0:
+            k = int(np.ceil(1.0 / scale))
+            image = cv2.dilate(image, np.ones((k, k), np.uint8))
+        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+    device = next(network.parameters()).device
+    logits = network(torch.from_numpy(np.ascontiguousarray(image))[None, None].to(device))
+    probs = torch.sigmoid(logits)[0].cpu().numpy()
+    if probs.shape[-2:] != (h, w):
+        probs = np.stack([cv2.resize(p, (w, h), interpolation=cv2.INTER_LINEAR) for p in probs])
+    return probs[0], probs[1]
+
+
+def instances_from_maps(
+    interior: np.ndarray,
+    boundary: np.ndarray,
+    thresholds: Sequence[float] = THRESHOLDS,
+    min_area_px: int = 30,
+    dedupe_iou: float = 0.95,
+) -> list[np.ndarray]:
+    """Room instances (list of (H, W) bool masks) at every boundary threshold, near-duplicates removed."""
+    region = interior > 0.5
+    masks: list[np.ndarray] = []
+    kept: list[tuple[np.ndarray, tuple[int, int, int, int], int]] = []  # (crop, box, area)
+    for t in thresholds:
+        seeds = (region & (boundary < t)).astype(np.uint8)
+        count, markers = cv2.connectedComponents(seeds, connectivity=4)
+        sizes = np.bincount(markers.ravel(), minlength=count)
+        small = sizes < min_area_px
+        small[0] = True
+        markers[small[markers]] = 0
+        if markers.max() == 0:
+            continue
+        labels = watershed(boundary, markers, mask=region)
+        for index, box in enumerate(ndimage.find_objects(labels), start=1):
+            if box is None:
+                continue
+            crop = labels[box] == index
+            area = int(crop.sum())
+            if area < min_area_px or any(_iou_boxed(crop, box, area, *other) >= dedupe_iou for other in kept):
+                continue
+            box4 = (box[0].start, box[0].stop, box[1].start, box[1].stop)
+            kept.append((crop, box4, area))
+            mask = np.zeros(region.shape, dtype=bool)
+            mask[box] = crop
+            masks.append(mask)
+    return masks
+
+
+def _iou_boxed(crop: np.ndarray, box: tuple[slice, slice], area: int, other: np.ndarray, obox, other_area) -> float:
+    """IoU of two masks given as crops in their bounding boxes."""
+    v0, v1 = max(box[0].start, obox[0]), min(box[0].stop, obox[1])
+    u0, u1 = max(box[1].start, obox[2]), min(box[1].stop, obox[3])
+    if v0 >= v1 or u0 >= u1:
+        return 0.0
+    a = crop[v0 - box[0].start : v1 - box[0].start, u0 - box[1].start : u1 - box[1].start]
+    b = other[v0 - obox[0] : v1 - obox[0], u0 - obox[2] : u1 - obox[2]]
+    inter = int(np.logical_and(a, b).sum())
+    return inter / (area + other_area - inter)
+
+
+def segment_instances(
+    density: np.ndarray,
+    thresholds: Sequence[float] = THRESHOLDS,
+    network: RoomSegmenter | None = None,
+    metres_per_pixel: float | None = None,
+    min_area_px: int = 30,
+) -> list[np.ndarray]:
+    """Room segments of a density map (H, W): list of (H, W) bool masks over all ``thresholds`` (see module doc)."""
+    interior, boundary = predict_maps(density, network, metres_per_pixel)
+    return instances_from_maps(interior, boundary, thresholds, min_area_px)
+
+
+class LearnedSegmenter:
+    """The pipeline's ``Segmenter`` interface (``services.floorplan.segments``) on the learned segmenter:
+    evidence -> room segments over all thresholds, plus the paper's merges of overlapping segments."""
+
+    def __init__(self, thresholds: Sequence[float] = THRESHOLDS, min_area_m2: float = 0.6, device=None) -> None:
+        self.thresholds = tuple(thresholds)
+        self.min_area_m2 = min_area_m2
+        self.device = device
+
+    def __call__(self, evidence) -> list:
+        from services.floorplan.segments import Segment, dedupe, merge_overlapping
+
+        mpp = evidence.metres_per_pixel
+        network = load_segmenter(self.device)
+        interior, boundary = predict_maps(evidence.density, network, mpp)
+        masks = instances_from_maps(interior, boundary, self.thresholds, max(1, int(self.min_area_m2 / mpp**2)))
+        segments = [Segment(mask, source="unet") for mask in masks]
+        return dedupe(merge_overlapping(segments))

@@ -1,0 +1,190 @@
+"""Training of the metric network f(I, F(P)) (MonteFloor, "Training the metric network").
+
+Each step draws plans from training scenes (``models.data.sample_plan``: the paper's recipe, small
+perturbations and proposal-like plans), renders F(P) with the engine's soft rasteriser (the same
+image the pipeline feeds f at run time), and minimises the RMSE between f and the matched IoU with
+Adam (lr 1e-3, cosine decay). Validation on held-out scenes: RMSE, Spearman rank correlation, and
+how often the ground-truth plan scores above its perturbed versions.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.stats import spearmanr
+
+from models import data
+from models.metric import WEIGHTS, MetricNetwork
+from models.scenes import Scene
+
+ProgressFn = Callable[[int, int, dict], None]
+
+
+@dataclass
+class MetricTrainConfig:
+    """Defaults reproduce the shipped weights (see ``models/cards/metric.md``)."""
+
+    seed: int = 0
+    preset: str = "s3d-like"
+    train_scenes: int = 240
+    val_scenes: int = 40
+    steps: int = 1500
+    batch_size: int = 12
+    lr: float = 1e-3
+    width: int = 16
+    val_every: int = 150
+    val_plans_per_scene: int = 8
+    ranking_plans_per_scene: int = 16
+    threads: int = 1
+    out: Path = field(default_factory=lambda: WEIGHTS)
+
+
+def render_index_image(plan: Sequence[np.ndarray], shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+    """F(P) (H, W) float32 of a pixel plan with the engine's soft rasteriser, room indices shuffled."""
+    from services.engine.render import index_image, rasterize
+
+    rooms = [[torch.as_tensor(room, dtype=torch.float32)] for room in plan if len(room) >= 3]
+    if not rooms:
+        return np.zeros(shape, dtype=np.float32)
+    with torch.no_grad():
+        masks = rasterize(rooms, shape[0], shape[1])
+        order = (rng.permutation(len(rooms)) + 1).tolist()
+        return index_image(masks, order).numpy().astype(np.float32)
+
+
+def make_example(scene: Scene, rng: np.random.Generator, plan: data.Plan | None = None, augment: bool = True):
+    """(density (H, W), F(P) (H, W), target) for one plan of ``scene`` (a sampled one unless ``plan`` is given).
+
+    The density map and both plans go through the same rotation / flip / shift (vertices transformed
+    exactly, so F is rendered from polygons as at run time).
+    """
+    density, gt_plan = scene.density, scene.rooms_px
+    if plan is None:
+        plan = data.sample_plan(gt_plan, data.plan_masks(gt_plan, density.shape), rng)
+    if augment:
+        density, (gt_plan, plan) = data.augment_scene(density, [gt_plan, plan], rng)
+        density = np.clip(density * rng.uniform(0.6, 1.6), 0.0, 1.0)  # robust to the map's normalisation
+    shape = density.shape
+    gt_masks = data.plan_masks(gt_plan, shape)
+    pred_masks = data.plan_masks(plan, shape)
+    target = data.plan_score(data.nonempty(gt_masks), data.nonempty(pred_masks))
+    return density.astype(np.float32), render_index_image(plan, shape, rng), target
+
+
+def _batch(examples: list[tuple[np.ndarray, np.ndarray, float]]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    density = torch.from_numpy(np.stack([e[0] for e in examples]))[:, None]
+    index = torch.from_numpy(np.stack([e[1] for e in examples]))[:, None]
+    target = torch.tensor([e[2] for e in examples], dtype=torch.float32)
+    return density, index, target
+
+
+@torch.no_grad()
+def predict(network: MetricNetwork, examples: list, batch_size: int = 16) -> np.ndarray:
+    network.eval()
+    out = []
+    for start in range(0, len(examples), batch_size):
+        density, index, _ = _batch(examples[start : start + batch_size])
+        out.append(network(density, index).numpy())
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def validation_set(scenes: Sequence[Scene], plans_per_scene: int, seed: int) -> list:
+    rng = np.random.default_rng(seed)
+    return [make_example(scene, rng) for scene in scenes for _ in range(plans_per_scene)]
+
+
+def ranking_set(scenes: Sequence[Scene], plans_per_scene: int, seed: int) -> list[tuple[tuple, list]]:
+    """Per scene: the ground-truth example and examples of its perturbed plans (targets < 0.999), unaugmented."""
+    rng = np.random.default_rng(seed)
+    groups = []
+    for scene in scenes:
+        truth = make_example(scene, rng, plan=scene.rooms_px, augment=False)
+        others = []
+        for _ in range(plans_per_scene):
+            example = make_example(scene, rng, augment=False)
+            if example[2] < 0.999 * truth[2]:
+                others.append(example)
+        groups.append((truth, others))
+    return groups
+
+
+def evaluate(network: MetricNetwork, val: list, ranking: list) -> dict[str, float]:
+    """RMSE and Spearman of predicted vs true IoU; share of perturbed plans the ground truth beats."""
+    pred = predict(network, val)
+    target = np.array([e[2] for e in val])
+    wins = total = 0
+    for truth, others in ranking:
+        if not others:
+            continue
+        scores = predict(network, [truth, *others])
+        wins += int((scores[0] > scores[1:]).sum())
+        total += len(others)
+    return {
+        "rmse": float(np.sqrt(np.mean((pred - target) ** 2))),
+        "spearman": float(spearmanr(pred, target).statistic) if len(val) > 2 else float("nan"),
+        "gt_beats_perturbed": wins / total if total else float("nan"),
+        "val_examples": len(val),
+        "ranking_pairs": total,
+    }
+
+
+def train_metric(
+    config: MetricTrainConfig,
+    train: Sequence[Scene],
+    val: Sequence[Scene],
+    progress: ProgressFn | None = None,
+) -> tuple[MetricNetwork, dict]:
+    """Train f on ``train`` scenes, validating on ``val``; returns the network and the history."""
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    network = MetricNetwork(width=config.width)
+    optimiser = torch.optim.Adam(network.parameters(), lr=config.lr)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=max(1, config.steps))
+    val_examples = validation_set(val, config.val_plans_per_scene, config.seed + 1)
+    ranking = ranking_set(val, config.ranking_plans_per_scene, config.seed + 2)
+    history: dict = {"step": [], "train_rmse": [], "val": []}
+    running: list[float] = []
+    start = time.time()
+    for step in range(1, config.steps + 1):
+        network.train()
+        examples = [make_example(train[int(rng.integers(len(train)))], rng) for _ in range(config.batch_size)]
+        density, index, target = _batch(examples)
+        loss = torch.sqrt(torch.mean((network(density, index) - target) ** 2) + 1e-12)  # RMSE
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        schedule.step()
+        running.append(float(loss.detach()))
+        if step % config.val_every == 0 or step == config.steps:
+            metrics = evaluate(network, val_examples, ranking)
+            history["step"].append(step)
+            history["train_rmse"].append(float(np.mean(running)))
+            history["val"].append(metrics)
+            running = []
+            if progress:
+                progress(step, config.steps, metrics)
+        elif progress:
+            progress(step, config.steps, {})
+    history["seconds"] = time.time() - start
+    history["final"] = history["val"][-1] if history["val"] else {}
+    history["config"] = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(config).items()}
+    return network, history
+
+
+def save_metric(network: MetricNetwork, history: dict, path: Path) -> None:
+    """Weights file read by ``models.metric.load_metric_network``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    checkpoint = {
+        "kind": "metric",
+        "config": {"width": network.width},
+        "state_dict": network.state_dict(),
+        "final": history.get("final", {}),
+        "train_config": history.get("config", {}),
+    }
+    torch.save(checkpoint, path)

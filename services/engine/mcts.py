@@ -1,0 +1,365 @@
+"""MCTS with refinement for proposals selection games (paper l.235).
+
+One iteration:
+
+1. *Selection*: from the root, descend through fully expanded nodes by UCB
+   ``Q(child) + c(t) * sqrt(2 ln N(parent) / n(child))``. ``Q`` is the child's best backed-up score
+   (max backup), normalised to [0, 1] by the running min/max of all scores seen so far, so the
+   exploration weight means the same whatever the objective's scale. ``c(t)`` decays linearly
+   from ``exploration`` to ``exploration * (1 - exploration_decay)`` over the budget.
+2. *Expansion*: at the first node with an untried move, take a random untried move.
+3. *Simulation*: random legal moves until the game ends; the path is kept in the tree (as in
+   MonteScene), so every node remembers the best complete solution seen through it.
+4. *Evaluation*: score = -L(P) of the selected set. With refinement (``refine_steps`` = K > 0)
+   the solution first takes K Adam steps on its own parameter copies; a later visit continues
+   from them. Scores are cached by the *set* of selected proposals (order-free).
+5. *Back-up*: every node on the path takes the max of its score and the new one.
+
+A leaf is *exhausted* once its score cannot change (no refinement, or refinement converged); a
+node is exhausted when all its moves are tried and exhausted. Selection skips exhausted children
+and the search stops early when the root is exhausted (no crash, no dead end).
+
+Final read-out: descend by best score to a leaf, then ``final_refine_steps`` more Adam steps.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import torch
+
+from services.engine.game import Game, GameState, Move, Objective, Proposal
+from services.engine.refine import Refinement
+from services.errors import Cancelled, InputError
+
+
+@dataclass
+class SearchConfig:
+    """Search budget and constants.
+
+    ``iterations``: N (paper: 500); ``seconds``: wall-clock budget (None: none); the search stops
+    at whichever comes first. ``refine_steps``: K Adam steps per leaf visit (0: no refinement),
+    ``learning_rate``: Adam's; ``final_refine_steps``: Adam steps on the read-out solution.
+    ``exploration``: UCB weight on normalised scores; ``exploration_decay`` in [0, 1]: the fraction
+    of it lost linearly over the budget. ``refine_tolerance``: a refined leaf is converged when one
+    visit improves its loss by less than this (relative), and is then scored from the cache.
+    ``return_on_cancel``: return the best so far instead of raising Cancelled.
+    """
+
+    iterations: int = 500
+    seconds: float | None = None
+    refine_steps: int = 0
+    learning_rate: float = 0.05
+    exploration: float = 0.5
+    exploration_decay: float = 0.5
+    final_refine_steps: int = 0
+    refine_tolerance: float = 1e-4
+    rollout_incumbent: float = 0.0
+    local_normalisation: bool = False
+    seed: int = 0
+    return_on_cancel: bool = False
+
+    def validate(self) -> None:
+        """Raise InputError naming the first invalid field."""
+        if self.iterations < 1:
+            raise InputError(f"iterations must be >= 1, got {self.iterations}")
+        if self.seconds is not None and not self.seconds > 0:
+            raise InputError(f"seconds must be > 0, got {self.seconds}")
+        if self.refine_steps < 0 or self.final_refine_steps < 0:
+            raise InputError("refine_steps and final_refine_steps must be >= 0")
+        if (self.refine_steps or self.final_refine_steps) and not self.learning_rate > 0:
+            raise InputError(f"learning_rate must be > 0, got {self.learning_rate}")
+        if not 0 <= self.rollout_incumbent <= 1:
+            raise InputError(f"rollout_incumbent must be in [0, 1], got {self.rollout_incumbent}")
+        if self.exploration < 0 or not 0 <= self.exploration_decay <= 1:
+            raise InputError("exploration must be >= 0 and exploration_decay in [0, 1]")
+
+
+@dataclass
+class SearchStats:
+    """``nodes``: tree nodes created; ``evaluations``: objective scorings; ``cache_hits``: leaf
+    visits answered from the score cache; ``refinements``: Adam steps taken (final ones included);
+    ``score_trace``: best score after each iteration; ``stop_reason``: "iterations", "seconds",
+    "exhausted" or "cancelled"."""
+
+    nodes: int = 0
+    evaluations: int = 0
+    cache_hits: int = 0
+    refinements: int = 0
+    iterations: int = 0
+    elapsed_s: float = 0.0
+    score_trace: list[float] = field(default_factory=list)
+    stop_reason: str = ""
+
+
+@dataclass
+class SearchResult:
+    """The read-out solution: ``selected`` proposals, their refined detached ``params`` by id."""
+
+    selected: list[Proposal]
+    params: dict[int, list[torch.Tensor]]
+    score: float
+    stats: SearchStats
+
+
+class _Node:
+    __slots__ = ("state", "moves", "children", "untried", "visits", "best", "exhausted")
+
+    def __init__(self, state: GameState):
+        self.state = state
+        self.moves: list[Move] | None = None
+        self.children: list[_Node | None] = []
+        self.untried: list[int] = []
+        self.visits = 0
+        self.best = -math.inf
+        self.exhausted = False
+
+
+class _Solution:
+    """Cache entry of one selected set: score, refinement state, best parameters seen."""
+
+    __slots__ = ("score", "refinement", "best_score", "best_params", "converged", "loss")
+
+    def __init__(self) -> None:
+        self.score = -math.inf
+        self.refinement: Refinement | None = None
+        self.best_score = -math.inf
+        self.best_params: list[list[torch.Tensor]] | None = None
+        self.converged = False
+        self.loss: float | None = None
+
+
+class _Search:
+    def __init__(self, game: Game, objective: Objective, config: SearchConfig):
+        self.game = game
+        self.objective = objective
+        self.config = config
+        self.rng = random.Random(config.seed)
+        self.stats = SearchStats()
+        self.cache: dict[int, _Solution] = {}
+        self.lo = math.inf
+        self.hi = -math.inf
+        self.best = -math.inf
+        self.incumbent: frozenset[int] = frozenset()
+        self.root = self._new_node(game.initial_state())
+
+    def _new_node(self, state: GameState) -> _Node:
+        self.stats.nodes += 1
+        return _Node(state)
+
+    def _expand(self, node: _Node) -> list[Move]:
+        moves = self.game.legal_moves(node.state)
+        node.moves = moves
+        node.children = [None] * len(moves)
+        node.untried = list(range(len(moves)))
+        return moves
+
+    def _child(self, node: _Node, i: int) -> _Node:
+        child = node.children[i]
+        if child is None:
+            child = self._new_node(self.game.step(node.state, node.moves[i]))  # type: ignore[index]
+            node.children[i] = child
+            node.untried.remove(i)
+        return child
+
+    # -- evaluation --------------------------------------------------------------------------
+    def _score(self, proposals: list[Proposal], params: Sequence[list[torch.Tensor]]) -> float:
+        with torch.no_grad():
+            loss = self.objective.scoring_loss(proposals, params)
+        self.stats.evaluations += 1
+        value = -float(loss)
+        if math.isnan(value):
+            raise InputError("the objective returned NaN")
+        return value
+
+    def evaluate(self, state: GameState) -> tuple[float, bool]:
+        """Score of the leaf ``state`` and whether it can still change (refinement not converged)."""
+        cfg = self.config
+        sol = self.cache.get(state.selected)
+        if sol is not None and (sol.converged or cfg.refine_steps == 0):
+            self.stats.cache_hits += 1
+            return sol.score, False
+        proposals = self.game.selection(state)
+        if sol is None:
+            sol = _Solution()
+            self.cache[state.selected] = sol
+        if cfg.refine_steps == 0:
+            sol.score = self._score(proposals, [p.params for p in proposals])
+            sol.converged = True
+            return sol.score, False
+        if sol.refinement is None:
+            sol.refinement = Refinement(proposals, cfg.learning_rate)
+        loss = sol.refinement.step(self.objective, cfg.refine_steps)
+        self.stats.refinements += cfg.refine_steps if loss is not None else 0
+        sol.score = self._score(proposals, sol.refinement.params)
+        if sol.score > sol.best_score:
+            sol.best_score = sol.score
+            sol.best_params = sol.refinement.detached()
+        if loss is None:
+            sol.converged = True
+        elif sol.loss is not None:
+            sol.converged = sol.loss - loss <= cfg.refine_tolerance * max(1.0, abs(sol.loss))
+        sol.loss = loss
+        return sol.score, not sol.converged
+
+    # -- one iteration -------------------------------------------------------------------------
+    def iterate(self, c_t: float) -> None:
+        rng = self.rng
+        node = self.root
+        path = [node]
+        simulating = False
+        while True:
+            moves = node.moves if node.moves is not None else self._expand(node)
+            if not moves:
+                break
+            if simulating:
+                i = self._simulate_move(node, moves)
+            elif node.untried:
+                i = node.untried[rng.randrange(len(node.untried))]
+                simulating = True
+            else:
+                i = self._ucb(node, c_t)
+            node = self._child(node, i)
+            path.append(node)
+        score, live = self.evaluate(node.state)
+        if score < self.lo:
+            self.lo = score
+        if score > self.hi:
+            self.hi = score
+        if score > self.best:
+            self.best = score
+            self.incumbent = frozenset(node.state.selected_ids)
+        for n in path:
+            n.visits += 1
+            if score > n.best:
+                n.best = score
+        # Exhaustion moves upward while every child is tried and exhausted.
+        node.exhausted = not live
+        for n in reversed(path[:-1]):
+            if not node.exhausted or n.untried or not all(ch.exhausted for ch in n.children):  # type: ignore[union-attr]
+                break
+            n.exhausted = True
+            node = n
+
+    def _simulate_move(self, node: _Node, moves: list[Move]) -> int:
+        """Random simulation: uniform over moves whose subtree is not exhausted; with probability
+        ``rollout_incumbent`` the move the best solution so far made here (or the empty move)."""
+        rng = self.rng
+        if self.incumbent and rng.random() < self.config.rollout_incumbent:
+            empty = -1
+            for i, m in enumerate(moves):
+                if m is None:
+                    empty = i
+                elif m.id in self.incumbent:
+                    return i
+            if empty >= 0:
+                return empty
+        open_moves = [i for i, ch in enumerate(node.children) if ch is None or not ch.exhausted]
+        return rng.choice(open_moves) if open_moves else rng.randrange(len(moves))
+
+    def _ucb(self, node: _Node, c_t: float) -> int:
+        children = node.children
+        if self.config.local_normalisation:
+            bests = [ch.best for ch in children]  # type: ignore[union-attr]
+            lo, hi = min(bests), max(bests)
+        else:
+            lo, hi = self.lo, self.hi
+        inv = 1.0 / (hi - lo) if hi > lo else 0.0
+        log_n = 2.0 * math.log(max(node.visits, 1))
+        best_i, best_u = -1, -math.inf
+        for i, ch in enumerate(children):
+            if ch.exhausted:  # type: ignore[union-attr]
+                continue
+            u = (ch.best - lo) * inv + c_t * math.sqrt(log_n / ch.visits)  # type: ignore[union-attr]
+            if u > best_u:
+                best_i, best_u = i, u
+        if best_i < 0:  # all exhausted but the node is not (cannot happen; keep going safely)
+            best_i = max(range(len(children)), key=lambda i: children[i].best)  # type: ignore[union-attr]
+        return best_i
+
+    # -- read-out ------------------------------------------------------------------------------
+    def read_out(self) -> SearchResult:
+        node = self.root
+        while node.moves:
+            created = [ch for ch in node.children if ch is not None]
+            if not created:
+                break
+            node = max(created, key=lambda ch: ch.best)
+        state = node.state
+        if node.moves is None or node.moves:  # not a leaf (only when no iteration ran): finish randomly
+            while True:
+                moves = self.game.legal_moves(state)
+                if not moves:
+                    break
+                state = self.game.step(state, moves[-1])
+        proposals = self.game.selection(state)
+        sol = self.cache.get(state.selected)
+        cfg = self.config
+        if sol is None:
+            score = self._score(proposals, [p.params for p in proposals])
+            params = [[t.detach().clone() for t in p.params] for p in proposals]
+        elif sol.best_params is None:
+            score, params = sol.score, [[t.detach().clone() for t in p.params] for p in proposals]
+        else:
+            score, params = sol.best_score, sol.best_params
+        if cfg.final_refine_steps > 0 and proposals:
+            final = Refinement(proposals, cfg.learning_rate, start=params)
+            loss = final.step(self.objective, cfg.final_refine_steps)
+            if loss is not None:
+                self.stats.refinements += cfg.final_refine_steps
+                final_score = self._score(proposals, final.params)
+                if final_score >= score:
+                    score, params = final_score, final.detached()
+        self.best = max(self.best, score)
+        return SearchResult(proposals, {p.id: ps for p, ps in zip(proposals, params, strict=True)}, score, self.stats)
+
+
+def mcts(
+    game: Game,
+    objective: Objective,
+    config: SearchConfig | None = None,
+    progress: Callable[[int, float, float], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
+) -> SearchResult:
+    """Run MCTS with refinement on ``game`` and return the read-out solution.
+
+    ``progress(iteration, best_score, elapsed_s)`` is called after every iteration;
+    ``cancelled()`` is checked before every iteration (raises Cancelled unless
+    ``config.return_on_cancel``). Deterministic for a given seed and iteration budget.
+    """
+    config = config or SearchConfig()
+    config.validate()
+    search = _Search(game, objective, config)
+    stats = search.stats
+    start = time.perf_counter()
+    deadline = None if config.seconds is None else start + config.seconds
+    c0, decay, n_iter = config.exploration, config.exploration_decay, config.iterations
+    stats.stop_reason = "iterations"
+    for it in range(n_iter):
+        now = time.perf_counter()
+        if cancelled is not None and cancelled():
+            if not config.return_on_cancel:
+                raise Cancelled(f"search cancelled after {it} iterations")
+            stats.stop_reason = "cancelled"
+            break
+        if deadline is not None and now >= deadline:
+            stats.stop_reason = "seconds"
+            break
+        if search.root.exhausted:
+            stats.stop_reason = "exhausted"
+            break
+        frac = it / n_iter
+        if deadline is not None:
+            frac = max(frac, (now - start) / config.seconds)  # type: ignore[operator]
+        search.iterate(c0 * (1.0 - decay * frac))
+        stats.iterations = it + 1
+        stats.score_trace.append(search.best)
+        if progress is not None:
+            progress(it + 1, search.best, time.perf_counter() - start)
+    result = search.read_out()
+    stats.elapsed_s = time.perf_counter() - start
+    return result

@@ -1,0 +1,328 @@
+"""Differentiable polygon rendering: the soft winding-number rasteriser of MonteFloor (paper l.462).
+
+Coordinates are pixels ``(u, v)``: ``u`` is the column, ``v`` the row, pixel centres at integers.
+A polygon is a list of rings, each an ``(n, 2)`` tensor of ``(u, v)`` vertices (closed implicitly);
+ring 0 is the exterior, further rings are holes. Orientation is normalised explicitly: whatever
+the input orientation, the exterior counts +1 and every hole -1, so the winding is 1 inside the
+polygon and 0 inside its holes and outside.
+
+Soft winding number (paper Eq. W), for a pixel ``m`` and consecutive vertices ``(a, b)``::
+
+    W(m, P) = 1 / (2 pi) * sum_(a, b) s(det(am, bm)) * angle(a m b),
+    s(x) = c x / (1 + |c x|),   angle = atan2(|det|, dot) in [0, pi]
+
+``det`` is measured in units of ``unit`` pixels (default 256 px, the side of the paper's density
+maps, i.e. unit-square coordinates there), so ``c = sharpness = 1000`` behaves as in the paper:
+the soft edge is about one pixel wide for a 50 px edge. Pass ``unit`` explicitly to keep the edge
+softness fixed across map resolutions. The winding is evaluated only inside each polygon's
+bounding box grown by ``pad`` pixels (zero elsewhere), batched over polygons in memory-bounded
+chunks, with a hand-written backward pass (the rasteriser is the inner loop of refinement).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+from services.errors import InputError, LimitExceeded
+
+#: Largest number of (ring, edge, pixel) winding terms evaluated at once; bounds peak memory.
+CHUNK_ELEMENTS = 1 << 22
+#: Largest raster the renderer accepts (pixels).
+MAX_PIXELS = 1 << 26
+
+
+class _SoftWinding(torch.autograd.Function):
+    """Sum over edges of ``s(c' det) * angle``, per ring and crop pixel (without the 1/2pi).
+
+    Inputs: ``a`` and ``b`` (R, E, 2) edge start/end vertices, ``gu`` (R, w) and ``gv`` (R, h)
+    pixel-centre coordinates of each ring's crop, ``c`` the sharpness in 1/px^2.
+    Output: (R, h, w).
+    """
+
+    @staticmethod
+    def forward(ctx, a, b, gu, gv, c):  # type: ignore[override]
+        ax = a[..., 0, None, None] - gu[:, None, None, :]  # (R, E, 1, w)
+        ay = a[..., 1, None, None] - gv[:, None, :, None]  # (R, E, h, 1)
+        bx = b[..., 0, None, None] - gu[:, None, None, :]
+        by = b[..., 1, None, None] - gv[:, None, :, None]
+        det = ax * by - ay * bx  # (R, E, h, w)
+        dot = ax * bx + ay * by
+        cabs = det.abs().mul_(c)
+        angle = torch.atan2(det.abs(), dot)
+        # s(c det) * angle = c det angle / (1 + c |det|)
+        out = (det * c).mul_(angle).div_(cabs.add_(1.0)).sum(dim=1)
+        ctx.save_for_backward(a, b, gu, gv)
+        ctx.c = c
+        return out
+
+    @staticmethod
+    def backward(ctx, grad):  # type: ignore[override]
+        a, b, gu, gv = ctx.saved_tensors
+        c = ctx.c
+        ax = a[..., 0, None, None] - gu[:, None, None, :]
+        ay = a[..., 1, None, None] - gv[:, None, :, None]
+        bx = b[..., 0, None, None] - gu[:, None, None, :]
+        by = b[..., 1, None, None] - gv[:, None, :, None]
+        det = ax * by - ay * bx
+        dot = ax * bx + ay * by
+        adet = det.abs()
+        angle = torch.atan2(adet, dot)
+        r2 = (det * det).add_(dot * dot).clamp_(min=torch.finfo(det.dtype).tiny)
+        denom = (adet * c).add_(1.0)
+        g = grad[:, None]  # (R, 1, h, w)
+        # f = s * angle: df/ddet = s' angle + |s| dot / r2, df/ddot = -s |det| / r2 = -|s| det / r2
+        abs_s = (adet * c).div_(denom)
+        inv_r2_s = abs_s.div_(r2)  # |s| / r2
+        g_det = angle.mul_(c).div_(denom.mul_(denom)).add_(inv_r2_s * dot).mul_(g)
+        g_dot = inv_r2_s.mul_(det).mul_(g).neg_()
+        # det = ax by - ay bx, dot = ax bx + ay by; ax, bx vary along w only, ay, by along h only.
+        det_h, det_w = g_det.sum(dim=3), g_det.sum(dim=2)  # (R, E, h), (R, E, w)
+        dot_h, dot_w = g_dot.sum(dim=3), g_dot.sum(dim=2)
+        ax, bx = ax[:, :, 0, :], bx[:, :, 0, :]
+        ay, by = ay[:, :, :, 0], by[:, :, :, 0]
+        ga = torch.stack(
+            ((det_h * by).sum(-1) + (dot_w * bx).sum(-1), -(det_w * bx).sum(-1) + (dot_h * by).sum(-1)), dim=-1
+        )
+        gb = torch.stack(
+            (-(det_h * ay).sum(-1) + (dot_w * ax).sum(-1), (det_w * ax).sum(-1) + (dot_h * ay).sum(-1)), dim=-1
+        )
+        return ga, gb, None, None, None
+
+
+def signed_area(ring: torch.Tensor) -> torch.Tensor:
+    """Shoelace signed area of an (n, 2) ring in (u, v) pixels; > 0 for counter-clockwise in (u, v)."""
+    u, v = ring[:, 0], ring[:, 1]
+    return 0.5 * (u * v.roll(-1) - u.roll(-1) * v).sum()
+
+
+@dataclass
+class BoxMasks:
+    """Soft masks stored as bounding-box crops: memory ~ sum_i h_i w_i instead of P * H * W.
+
+    ``blocks`` holds ``(index, crops, top, left)``: polygons ``index`` (k,) with crops (k, h, w)
+    in [0, 1] covering rows ``top[j]:top[j]+h`` and columns ``left[j]:left[j]+w`` of the
+    (height, width) image; each crop is zero outside its polygon's own padded box.
+    """
+
+    blocks: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]]
+    count: int
+    height: int
+    width: int
+
+    @staticmethod
+    def _flat_index(crops: torch.Tensor, top: torch.Tensor, left: torch.Tensor, width: int) -> torch.Tensor:
+        k, h, w = crops.shape
+        dev = crops.device
+        rows = top[:, None, None] + torch.arange(h, device=dev)[None, :, None]
+        cols = left[:, None, None] + torch.arange(w, device=dev)[None, None, :]
+        return (rows * width + cols).reshape(k, h * w)
+
+    def weighted_sum(self, weights: torch.Tensor) -> torch.Tensor:
+        """sum_i weights[i] * R(P_i) as an (H, W) image."""
+        ref = self.blocks[0][1]
+        out = ref.new_zeros(self.height * self.width)
+        weights = weights.to(ref)
+        for index, crops, top, left in self.blocks:
+            flat = (crops * weights[index][:, None, None]).reshape(-1)
+            out = out.index_add(0, self._flat_index(crops, top, left, self.width).reshape(-1), flat)
+        return out.reshape(self.height, self.width)
+
+    def dense(self) -> torch.Tensor:
+        """(P, H, W) soft masks."""
+        ref = self.blocks[0][1]
+        out = ref.new_zeros(self.count, self.height * self.width)
+        for index, crops, top, left in self.blocks:
+            rows = ref.new_zeros(len(index), self.height * self.width)
+            rows = rows.scatter(1, self._flat_index(crops, top, left, self.width), crops.reshape(len(index), -1))
+            out = out.index_copy(0, index, rows)
+        return out.reshape(self.count, self.height, self.width)
+
+
+def _validate(polygons: Sequence[Sequence[torch.Tensor]], height: int, width: int) -> None:
+    if height <= 0 or width <= 0:
+        raise InputError(f"raster size must be positive, got {height}x{width}")
+    if height * width > MAX_PIXELS:
+        raise LimitExceeded(f"raster {height}x{width} exceeds {MAX_PIXELS} pixels")
+    for i, rings in enumerate(polygons):
+        if len(rings) == 0:
+            raise InputError(f"polygon {i} has no rings")
+        for j, ring in enumerate(rings):
+            if ring.ndim != 2 or ring.shape[1] != 2 or ring.shape[0] < 3:
+                raise InputError(f"polygon {i} ring {j} must be an (n >= 3, 2) tensor, got {tuple(ring.shape)}")
+            if not ring.is_floating_point():
+                raise InputError(f"polygon {i} ring {j} must be floating point, got {ring.dtype}")
+
+
+def rasterize_boxes(
+    polygons: Sequence[Sequence[torch.Tensor]],
+    height: int,
+    width: int,
+    *,
+    sharpness: float = 1000.0,
+    pad: int = 2,
+    unit: float = 256.0,
+) -> BoxMasks:
+    """Soft masks R(P_i) of the polygons as bounding-box crops (see module doc for conventions).
+
+    Device and dtype follow the first ring. Differentiable w.r.t. every ring's vertices.
+    """
+    _validate(polygons, height, width)
+    if len(polygons) == 0:
+        raise InputError("no polygons to rasterise")
+    ref = polygons[0][0]
+    dev, dtype = ref.device, ref.dtype
+    n_poly = len(polygons)
+    c = sharpness / (unit * unit)
+
+    with torch.no_grad():
+        flat_rings = [r for rings in polygons for r in rings]
+        ring_poly = torch.tensor([i for i, rings in enumerate(polygons) for _ in rings], device=dev)
+        ring_first = torch.tensor([j == 0 for rings in polygons for j in range(len(rings))], device=dev)
+        allv = [torch.cat([r.detach() for r in rings]) for rings in polygons]
+        plo = torch.stack([v.amin(0) for v in allv])  # (P, 2)
+        phi = torch.stack([v.amax(0) for v in allv])
+        if not (torch.isfinite(plo).all() and torch.isfinite(phi).all()):
+            raise InputError("polygon vertices must be finite")
+        size = torch.tensor([width - 1, height - 1], device=dev)
+        box_lo = (plo.floor().long() - pad).clamp(min=0).minimum(size)  # (P, 2) inclusive, in the image
+        box_hi = (phi.ceil().long() + pad).clamp(min=0).minimum(size)
+        ext = (box_hi - box_lo + 1).clamp(min=1)  # (P, 2) box size (w, h)
+        # Orientation: the exterior counts +1 and holes -1, whatever the input orientation.
+        areas = torch.stack([signed_area(r.detach()) for r in flat_rings])
+        ring_sign = torch.where(ring_first, 1.0, -1.0).to(dtype) * torch.where(areas < 0, -1.0, 1.0).to(dtype)
+        n_edges = max(r.shape[0] for r in flat_rings)
+        order = torch.argsort(ext[:, 0] * ext[:, 1], descending=True).tolist()
+        ext_l = ext.tolist()
+
+    # Pad every ring to n_edges vertices by repeating its last one (degenerate edges add exactly 0).
+    padded = torch.stack(
+        [torch.cat([r, r[-1:].expand(n_edges - r.shape[0], 2)]) if r.shape[0] < n_edges else r for r in flat_rings]
+    ).to(dtype)
+    nxt = torch.cat([padded[:, 1:], padded[:, :1]], dim=1)
+    # A ring padded with copies of its last vertex closes back to its first vertex.
+    ring_of_poly: list[list[int]] = [[] for _ in range(n_poly)]
+    for k, p in enumerate(ring_poly.tolist()):
+        ring_of_poly[p].append(k)
+
+    # Chunks of polygons of similar box size (sorted by area), each padded to its own largest box.
+    chunks: list[list[int]] = []
+    cur: list[int] = []
+    for p in order:
+        cand = [*cur, p]
+        hh = max(ext_l[q][1] for q in cand)
+        ww = max(ext_l[q][0] for q in cand)
+        if cur and sum(len(ring_of_poly[q]) for q in cand) * n_edges * hh * ww > CHUNK_ELEMENTS:
+            chunks.append(cur)
+            cand = [p]
+        cur = cand
+    chunks.append(cur)
+
+    blocks = []
+    for chunk in chunks:
+        ch = max(ext_l[p][1] for p in chunk)
+        cw = max(ext_l[p][0] for p in chunk)
+        pidx = torch.tensor(chunk, device=dev)
+        # Shift each crop so it stays in the image; pixels outside the polygon's own box are zeroed.
+        t0 = box_lo[pidx, 1].clamp(max=height - ch)
+        l0 = box_lo[pidx, 0].clamp(max=width - cw)
+        slot = {p: j for j, p in enumerate(chunk)}
+        rings = [k for p in chunk for k in ring_of_poly[p]]
+        local = torch.tensor([slot[p] for p in chunk for _ in ring_of_poly[p]], device=dev)
+        ridx = torch.tensor(rings, device=dev)
+        gv = (t0[local, None] + torch.arange(ch, device=dev)).to(dtype)  # (Rc, ch)
+        gu = (l0[local, None] + torch.arange(cw, device=dev)).to(dtype)  # (Rc, cw)
+        wind = _SoftWinding.apply(padded[ridx], nxt[ridx], gu, gv, c)  # (Rc, ch, cw)
+        wind = wind * (ring_sign[ridx] / (2.0 * math.pi))[:, None, None]
+        poly = wind if len(rings) == len(chunk) else wind.new_zeros(len(chunk), ch, cw).index_add(0, local, wind)
+        rows = torch.arange(ch, device=dev)[None, :] + t0[:, None]
+        cols = torch.arange(cw, device=dev)[None, :] + l0[:, None]
+        inside = ((rows >= box_lo[pidx, 1, None]) & (rows <= box_hi[pidx, 1, None]))[:, :, None] & (
+            (cols >= box_lo[pidx, 0, None]) & (cols <= box_hi[pidx, 0, None])
+        )[:, None, :]
+        blocks.append((pidx, poly.clamp(0.0, 1.0) * inside, t0, l0))
+    return BoxMasks(blocks, n_poly, height, width)
+
+
+def rasterize(
+    polygons: Sequence[Sequence[torch.Tensor]],
+    height: int,
+    width: int,
+    *,
+    sharpness: float = 1000.0,
+    pad: int = 2,
+    unit: float = 256.0,
+) -> torch.Tensor:
+    """R(P): (P, H, W) soft masks in [0, 1] of ``polygons[i]`` = list of (n, 2) (u, v) rings."""
+    return rasterize_boxes(polygons, height, width, sharpness=sharpness, pad=pad, unit=unit).dense()
+
+
+def rasterize_full(
+    polygons: Sequence[Sequence[torch.Tensor]],
+    height: int,
+    width: int,
+    *,
+    sharpness: float = 1000.0,
+    unit: float = 256.0,
+) -> torch.Tensor:
+    """Reference R(P) evaluated on every pixel with plain autograd (no boxes); (P, H, W).
+
+    The naive baseline of the benchmark and a cross-check of the fast path in tests.
+    """
+    _validate(polygons, height, width)
+    c = sharpness / (unit * unit)
+    ref = polygons[0][0]
+    vv, uu = torch.meshgrid(
+        torch.arange(height, device=ref.device, dtype=ref.dtype),
+        torch.arange(width, device=ref.device, dtype=ref.dtype),
+        indexing="ij",
+    )
+    out = []
+    for rings in polygons:
+        total = torch.zeros(height, width, device=ref.device, dtype=ref.dtype)
+        for j, ring in enumerate(rings):
+            sign = (1.0 if j == 0 else -1.0) * (-1.0 if float(signed_area(ring.detach())) < 0 else 1.0)
+            a = ring[:, None, None, :]
+            b = ring.roll(-1, 0)[:, None, None, :]
+            ax, ay = a[..., 0] - uu, a[..., 1] - vv
+            bx, by = b[..., 0] - uu, b[..., 1] - vv
+            det = ax * by - ay * bx
+            dot = ax * bx + ay * by
+            s = c * det / (1 + (c * det).abs())
+            total = total + sign * (s * torch.atan2(det.abs(), dot)).sum(0) / (2 * math.pi)
+        out.append(total.clamp(0.0, 1.0))
+    return torch.stack(out)
+
+
+def _ref(masks: torch.Tensor | BoxMasks) -> tuple[int, torch.Tensor]:
+    if isinstance(masks, BoxMasks):
+        return masks.count, masks.blocks[0][1]
+    if masks.ndim != 3:
+        raise InputError(f"masks must be (P, H, W), got {tuple(masks.shape)}")
+    return masks.shape[0], masks
+
+
+def index_image(masks: torch.Tensor | BoxMasks, order: Sequence[int] | None = None) -> torch.Tensor:
+    """F(P) = sum_i i R(P_i), (H, W); ``i`` runs 1..P (or ``order[i]``), so background stays 0."""
+    n, ref = _ref(masks)
+    weights = (
+        torch.arange(1, n + 1, device=ref.device, dtype=ref.dtype)
+        if order is None
+        else torch.as_tensor(list(order), device=ref.device, dtype=ref.dtype)
+    )
+    if weights.shape != (n,):
+        raise InputError(f"order has {weights.shape[0]} entries for {n} masks")
+    if isinstance(masks, BoxMasks):
+        return masks.weighted_sum(weights)
+    return torch.einsum("p,phw->hw", weights, masks)
+
+
+def coverage(masks: torch.Tensor | BoxMasks) -> torch.Tensor:
+    """F_1(P) = sum_i R(P_i), (H, W)."""
+    n, ref = _ref(masks)
+    if isinstance(masks, BoxMasks):
+        return masks.weighted_sum(torch.ones(n, device=ref.device, dtype=ref.dtype))
+    return masks.sum(0)

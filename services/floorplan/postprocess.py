@@ -1,0 +1,146 @@
+"""Final solution post-processing (paper l.333): clean room polygons, then convert them to metres.
+
+In pixels: merge consecutive vertices closer than ``merge_px`` (5 px, as the paper), drop
+straight vertices (turn under ``straight_deg``), repair invalid rings (shapely ``make_valid``,
+``buffer(0)`` as a fallback, keeping the largest part), drop slivers and tiny holes, and cut
+overlaps between rooms out of the lower-scored room. Then map every vertex through the
+``PixelTransform`` to metres.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry import MultiPolygon, Polygon
+from shapely.validation import make_valid
+
+from services.floorplan.transform import PixelTransform
+
+
+@dataclass(frozen=True)
+class PostprocessConfig:
+    merge_px: float = 5.0
+    straight_deg: float = 4.0
+    min_room_m2: float = 0.4
+    min_hole_m2: float = 0.25
+    min_thickness_m: float = 0.3
+
+
+def merge_close_vertices(ring: np.ndarray, merge_px: float) -> np.ndarray:
+    """Repeatedly replace the closest pair of consecutive vertices nearer than ``merge_px`` by their midpoint."""
+    ring = np.asarray(ring, dtype=np.float64)
+    while len(ring) > 3:
+        gaps = np.linalg.norm(np.roll(ring, -1, axis=0) - ring, axis=1)
+        i = int(np.argmin(gaps))
+        if gaps[i] >= merge_px:
+            break
+        j = (i + 1) % len(ring)
+        mid = (ring[i] + ring[j]) / 2
+        ring = np.delete(ring, j, axis=0)
+        ring[i if j > i else i - 1] = mid
+    return ring
+
+
+def drop_straight_vertices(ring: np.ndarray, straight_deg: float) -> np.ndarray:
+    """Remove vertices where the ring turns by less than ``straight_deg`` degrees (one at a time, smallest first)."""
+    ring = np.asarray(ring, dtype=np.float64)
+    limit = math.radians(straight_deg)
+    while len(ring) > 3:
+        a = ring - np.roll(ring, 1, axis=0)
+        b = np.roll(ring, -1, axis=0) - ring
+        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        dot = (a * b).sum(1)
+        turn = np.abs(np.arctan2(cross, dot))
+        i = int(np.argmin(turn))
+        if turn[i] >= limit:
+            break
+        ring = np.delete(ring, i, axis=0)
+    return ring
+
+
+def largest_polygon(geometry: shapely.Geometry) -> Polygon | None:
+    """The largest Polygon of any geometry (None when it has no area)."""
+    if isinstance(geometry, Polygon):
+        return geometry if geometry.area > 0 else None
+    parts = [g for g in getattr(geometry, "geoms", []) if isinstance(g, (Polygon, MultiPolygon))]
+    polys = [p for g in parts for p in (g.geoms if isinstance(g, MultiPolygon) else [g])]
+    polys = [p for p in polys if p.area > 0]
+    return max(polys, key=lambda p: p.area) if polys else None
+
+
+def valid_polygon(rings: Sequence[np.ndarray]) -> Polygon | None:
+    """A valid shapely polygon from pixel rings (exterior first), repaired if needed."""
+    if len(rings[0]) < 3:
+        return None
+    holes = [r for r in rings[1:] if len(r) >= 3]
+    poly = Polygon(rings[0], holes)
+    if poly.is_valid:
+        return poly if poly.area > 0 else None
+    fixed = largest_polygon(make_valid(poly))
+    if fixed is None or not fixed.is_valid:
+        fixed = largest_polygon(poly.buffer(0))
+    return fixed
+
+
+def clean_rings(rings: Sequence[np.ndarray], config: PostprocessConfig) -> list[np.ndarray]:
+    out = []
+    for ring in rings:
+        ring = drop_straight_vertices(merge_close_vertices(ring, config.merge_px), config.straight_deg)
+        if len(ring) >= 3:
+            out.append(ring)
+    return out
+
+
+def _rings_of(poly: Polygon) -> list[np.ndarray]:
+    return [np.asarray(poly.exterior.coords)[:-1], *(np.asarray(r.coords)[:-1] for r in poly.interiors)]
+
+
+def postprocess(
+    rooms: Sequence[Sequence[np.ndarray]],
+    scores: Sequence[float],
+    transform: PixelTransform,
+    config: PostprocessConfig = PostprocessConfig(),
+) -> list[tuple[Polygon, int]]:
+    """Clean pixel-space rooms (lists of rings) into valid metric polygons; returns (polygon in metres,
+    index of the input room) for each room kept, in input order."""
+    mpp = transform.metres_per_pixel
+    min_area = config.min_room_m2 / mpp**2
+    min_hole = config.min_hole_m2 / mpp**2
+    cleaned: list[tuple[int, Polygon]] = []
+    for i, rings in enumerate(rooms):
+        kept = clean_rings(rings, config)
+        if not kept:
+            continue
+        poly = valid_polygon(kept)
+        if poly is None:
+            continue
+        holes = [h for h in poly.interiors if Polygon(h).area >= min_hole]
+        poly = Polygon(poly.exterior, holes)
+        cleaned.append((i, poly))
+    # Overlaps: the lower-scored room gives the shared area up.
+    order = sorted(range(len(cleaned)), key=lambda k: -scores[cleaned[k][0]])
+    for rank, k in enumerate(order):
+        i, poly = cleaned[k]
+        for better in order[:rank]:
+            other = cleaned[better][1]
+            if poly.intersects(other) and poly.intersection(other).area > 1.0:
+                cut = largest_polygon(make_valid(poly.difference(other)))
+                if cut is not None:
+                    poly = cut.simplify(0.5)
+        cleaned[k] = (i, poly)
+    out = []
+    for i, poly in cleaned:
+        rings = clean_rings(_rings_of(poly), config)
+        poly = valid_polygon(rings) if rings else None
+        if poly is None or poly.area < min_area:
+            continue
+        # Slivers: thinner than min_thickness on average (area / half perimeter).
+        if poly.area / (poly.exterior.length / 2) < config.min_thickness_m / mpp / 2:
+            continue
+        metric = shapely.transform(poly, lambda uv: transform.to_metres(uv))
+        out.append((metric, i))
+    return out

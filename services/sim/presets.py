@@ -1,0 +1,102 @@
+"""Named simulator presets: what plans to draw and how to scan them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from services.errors import InputError
+from services.sim.plans import PlanSpec
+from services.sim.scan import ScanSpec
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A plan recipe, a scan recipe and where plans come from ("generated" or "structured3d")."""
+
+    name: str
+    description: str
+    plan: PlanSpec = field(default_factory=PlanSpec)
+    scan: ScanSpec = field(default_factory=ScanSpec)
+    source: str = "generated"
+
+
+PRESETS: dict[str, Preset] = {
+    p.name: p
+    for p in [
+        Preset(
+            "s3d-like",
+            "apartments (some with a corridor), Manhattan and axis-aligned, 3-15 rooms, light clutter",
+            PlanSpec(families=(("apartment", 0.85), ("office", 0.15)), rooms=(3, 15)),
+            ScanSpec(),
+        ),
+        Preset(
+            "nonmanhattan",
+            "walls at 30-60 degrees (at least one slanted wall per plan), half the floors rotated arbitrarily",
+            PlanSpec(families=(("nonmanhattan", 1.0),), rooms=(3, 15), rotate=0.5),
+            ScanSpec(),
+        ),
+        Preset(
+            "hard",
+            "heavy clutter, glass walls, windows, unscanned patches and rooms, low density, strong noise",
+            PlanSpec(
+                families=(("apartment", 0.4), ("office", 0.3), ("nonmanhattan", 0.3)),
+                rooms=(3, 15),
+                rotate=0.5,
+                glass=0.12,
+                window=0.6,
+            ),
+            ScanSpec(
+                points=(80_000, 160_000),
+                azimuths=512,
+                furniture_per_room=4.0,
+                skip_room=0.3,
+                range_noise_m=(0.01, 0.004),
+                max_range_m=15.0,
+                misregistration=(0.5, 0.03),
+                outliers=0.01,
+                dropout_patches=2.0,
+                return_rate=0.75,
+            ),
+        ),
+        Preset(
+            "large",
+            "large apartments and office floors with corridors, 15-25 rooms",
+            PlanSpec(families=(("office", 0.6), ("apartment", 0.4)), rooms=(15, 25), rotate=0.3),
+            ScanSpec(points=(450_000, 800_000)),
+        ),
+        Preset(
+            "rings",
+            "a ring corridor around two rooms (a room with a hole) and light wells inside large rooms",
+            PlanSpec(families=(("rings", 1.0),), rooms=(6, 18), rotate=0.3, courtyard=1.0),
+            ScanSpec(),
+        ),
+        Preset(
+            "two-storey",
+            "two storeys stacked with a floor slab between; ground-truth rooms carry their level",
+            PlanSpec(families=(("apartment", 0.6), ("office", 0.4)), rooms=(3, 10), storeys=2, rotate=0.3),
+            ScanSpec(points=(200_000, 320_000)),
+        ),
+        Preset(
+            "s3d-plans",
+            "the real Structured3D test plans (../shared/real_data/structured3d_test/gt), scanned",
+            PlanSpec(families=(("structured3d", 1.0),), ceiling_m=(2.5, 3.2)),
+            ScanSpec(),
+            source="structured3d",
+        ),
+        Preset(
+            "real-shapes",
+            "apartments whose footprints are real Matterport3D room outlines (../shared/real_data/room_shapes)",
+            PlanSpec(families=(("apartment", 1.0),), rooms=(3, 12), real_footprint=1.0, rotate=0.3),
+            ScanSpec(),
+            source="matterport",
+        ),
+    ]
+}
+
+
+def get_preset(name: str) -> Preset:
+    """The preset called ``name``; InputError naming the known ones otherwise."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise InputError(f"unknown simulator preset {name!r}; known: {', '.join(PRESETS)}") from None

@@ -1,0 +1,95 @@
+"""Seeded toy games for the engine tests and benchmark: additive + pairwise scores, brute-forced."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+PAIR_SCALE = 0.7
+
+from services.engine.game import Game, Proposal
+
+
+@dataclass
+class ToyGame:
+    """A random game: ``unary[k]`` per proposal, ``pair[k, j]`` interactions; score = sum of both."""
+
+    game: Game
+    unary: np.ndarray
+    pair: np.ndarray
+    level_sizes: list[int]
+
+
+class ToyObjective:
+    """L = -(sum_i unary[i] + sum_{i<j} pair[i, j]) over the selected proposals; pure Python, cheap."""
+
+    def __init__(self, unary: np.ndarray, pair: np.ndarray):
+        self.unary = unary.tolist()
+        self.pair = pair.tolist()
+        self.calls = 0
+
+    def _value(self, proposals: Sequence[Proposal]) -> float:
+        self.calls += 1
+        ks = [p.payload for p in proposals]
+        total = sum(self.unary[k] for k in ks)
+        for a, i in enumerate(ks):
+            row = self.pair[i]
+            for j in ks[a + 1 :]:
+                total += row[j]
+        return -total
+
+    def refinement_loss(self, proposals, params):
+        return torch.tensor(self._value(proposals))
+
+    def scoring_loss(self, proposals, params):
+        return self._value(proposals)
+
+
+def make_toy_game(seed: int, incompatible_fraction: float = 0.1) -> ToyGame:
+    """6-8 levels of 3-4 proposals (plus the empty move), Gaussian unary and sparse pairwise scores."""
+    rng = np.random.default_rng(seed)
+    n_levels = int(rng.integers(6, 9))
+    sizes = [int(rng.integers(3, 5)) for _ in range(n_levels)]
+    n = sum(sizes)
+    unary = rng.normal(0.0, 1.0, n)
+    pair = np.triu(rng.normal(0.0, PAIR_SCALE, (n, n)) * (rng.random((n, n)) < 0.3), 1)
+    pair = pair + pair.T
+    level_of = np.repeat(np.arange(n_levels), sizes)
+    incompatible: list[set[int]] = [set() for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1, n):
+            if level_of[i] != level_of[j] and rng.random() < incompatible_fraction:
+                incompatible[i].add(j)
+                incompatible[j].add(i)
+    proposals = [
+        Proposal(id=100 + k, level=int(level_of[k]), params=[], incompatible=frozenset(100 + j for j in incompatible[k]),
+                 payload=k)
+        for k in range(n)
+    ]
+    return ToyGame(Game(proposals), unary, pair, sizes)
+
+
+def brute_force(toy: ToyGame) -> float:
+    """Best score over every legal selection (one proposal or none per level, no incompatible pair)."""
+    starts = np.cumsum([0, *toy.level_sizes[:-1]])
+    choices = [list(range(s, s + m)) + [-1] for s, m in zip(starts, toy.level_sizes, strict=True)]
+    combos = np.array(list(itertools.product(*choices)))  # (C, levels), -1 = empty
+    valid = combos >= 0
+    idx = np.where(valid, combos, 0)
+    total = (toy.unary[idx] * valid).sum(1)
+    bad = np.zeros(len(combos), dtype=bool)
+    n = len(toy.unary)
+    incompat = np.zeros((n, n), dtype=bool)
+    for p in toy.game.proposals:
+        for q in p.incompatible:
+            incompat[p.payload, toy.game.by_id[q].payload] = True
+    for a in range(combos.shape[1]):
+        for b in range(a + 1, combos.shape[1]):
+            both = valid[:, a] & valid[:, b]
+            total += toy.pair[idx[:, a], idx[:, b]] * both
+            bad |= incompat[idx[:, a], idx[:, b]] & both
+    return float(total[~bad].max())

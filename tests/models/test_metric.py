@@ -1,0 +1,88 @@
+"""The metric network f(I, F(P)): shapes, differentiability, loading, determinism, a tiny training run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from models import data
+from models.metric import MetricNetwork, encode_plan, load_metric_network
+from models.train_metric import MetricTrainConfig, make_example, save_metric, train_metric
+from services.errors import InputError, ModelError
+
+
+def _inputs(scene, seed=0):
+    density, index, _ = make_example(scene, np.random.default_rng(seed))
+    return torch.from_numpy(density)[None, None], torch.from_numpy(index)[None, None]
+
+
+def test_encoding_ignores_the_room_order(scenes):
+    masks = scenes[0].masks
+    a = torch.from_numpy(data.index_image(masks, np.random.default_rng(1)))[None, None]
+    b = torch.from_numpy(data.index_image(masks, np.random.default_rng(2)))[None, None]
+    ea, eb = encode_plan(a), encode_plan(b)
+    assert torch.equal(ea[:, 0], eb[:, 0])  # occupancy
+    assert torch.allclose((ea[:, 2] > 0.5).float(), (eb[:, 2] > 0.5).float())  # edges
+
+
+@pytest.mark.parametrize("shape", [(64, 64), (97, 131)])
+def test_any_size_gives_one_iou_per_map(shape):
+    network = MetricNetwork(width=8).eval()
+    density = torch.rand(3, 1, *shape)
+    index = torch.randint(0, 4, (3, 1, *shape)).float()
+    out = network(density, index)
+    assert out.shape == (3,) and bool(((out >= 0) & (out <= 1)).all())
+
+
+def test_bad_shapes_are_an_input_error():
+    with pytest.raises(InputError):
+        MetricNetwork(width=8)(torch.rand(1, 1, 32, 32), torch.rand(1, 1, 32, 31))
+
+
+def test_differentiable_with_respect_to_the_index_image(scenes):
+    network = MetricNetwork(width=8).eval()
+    density, index = _inputs(scenes[0])
+    index.requires_grad_(True)
+    network(density, index).sum().backward()
+    assert index.grad is not None and float(index.grad.abs().sum()) > 0
+
+
+def test_save_load_roundtrip_is_cached_and_deterministic(tmp_path, scenes):
+    path = tmp_path / "metric.pt"
+    torch.manual_seed(0)
+    save_metric(MetricNetwork(width=8), {}, path)
+    network = load_metric_network("cpu", path=path)
+    assert load_metric_network("cpu", path=path) is network
+    density, index = _inputs(scenes[1])
+    assert torch.equal(network(density, index), network(density, index))
+
+
+def test_missing_or_corrupt_weights_are_a_model_error(tmp_path):
+    with pytest.raises(ModelError, match="missing"):
+        load_metric_network("cpu", path=tmp_path / "absent.pt")
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"not a torch file")
+    with pytest.raises(ModelError, match="corrupt"):
+        load_metric_network("cpu", path=corrupt)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"kind": "segmenter", "state_dict": {}}, foreign)
+    with pytest.raises(ModelError):
+        load_metric_network("cpu", path=foreign)
+
+
+def test_tiny_training_lowers_the_loss_and_is_reproducible(scenes):
+    config = MetricTrainConfig(
+        steps=24, batch_size=6, width=8, val_every=8, val_plans_per_scene=3, ranking_plans_per_scene=4
+    )
+    network, history = train_metric(config, scenes[:4], scenes[4:])
+    assert history["train_rmse"][-1] < history["train_rmse"][0]
+    again, _ = train_metric(config, scenes[:4], scenes[4:])
+    for a, b in zip(network.state_dict().values(), again.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_shipped_network_loads_and_is_fast_enough_to_call():
+    network = load_metric_network("cpu")
+    out = network(torch.zeros(1, 1, 256, 256), torch.zeros(1, 1, 256, 256))
+    assert out.shape == (1,)
