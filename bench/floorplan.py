@@ -1,10 +1,11 @@
 """Benchmark of floor-plan methods side by side: room / corner / angle P, R, F1, mean IoU, time, memory.
 
 Data: a folder of simulated scenes (``scene_XXXXX.ply`` scan + ``scene_XXXXX.geojson`` truth, as
-``montescan sim`` writes them), generated into a temporary folder when ``--data`` is not given;
-optionally the real occupancy maps of ``../shared/real_data/occupancy_maps`` (``--real-maps``;
-room metric, mean IoU and Bormann scores against ``NAME_gt_segmentation.png``; LGPL, academic and
-non-commercial use, Fraunhofer IPA), skipped with a message when absent.
+``services.sim.dataset.write_dataset`` and ``montescan sim`` write them), simulated into a
+temporary folder when ``--data`` is not given; optionally the real occupancy maps of
+``../shared/real_data/occupancy_maps`` (``--real-maps``; room metric, mean IoU and Bormann scores
+against ``NAME_gt_segmentation.png``; LGPL, academic and non-commercial use, Fraunhofer IPA),
+skipped with a message when absent. Maps are given to the pipeline at their 0.05 m/px.
 
 Methods (``--methods``, comma separated): ``classical`` (watershed + one DP polygon per segment),
 ``dp`` (the paper's Douglas-Peucker baseline: all proposals, no search), ``mcts`` (MCTS without
@@ -58,8 +59,9 @@ PAPER_NOTE = (
 
 
 # -- methods ------------------------------------------------------------------------------------
-def pipeline_method(name: str, iterations: int, seed: int) -> Method:
-    """A method of ``services.floorplan.pipeline`` (imported lazily) as ``scene_path -> FloorPlan``."""
+def pipeline_method(name: str, iterations: int, seed: int, **extra: Any) -> Method:
+    """A method of ``services.floorplan.pipeline`` (imported lazily) as ``scene_path -> FloorPlan``;
+    ``extra``: further FloorplanOptions (e.g. ``resolution_m`` of an image input)."""
     settings = {
         "classical": {"method": "classical", "search": False, "refine": False},
         "dp": {"method": "dp", "search": False, "refine": False},
@@ -70,7 +72,7 @@ def pipeline_method(name: str, iterations: int, seed: int) -> Method:
     def run(scene: Path) -> FloorPlan:
         from services.floorplan.pipeline import FloorplanOptions, run_floorplan
 
-        options = FloorplanOptions(iterations=iterations, seed=seed, **settings)
+        options = FloorplanOptions(iterations=iterations, seed=seed, **settings, **extra)
         return run_floorplan(scene, options).plan
 
     return run
@@ -85,14 +87,14 @@ def oracle(scene: Path) -> FloorPlan:
     return _plan_from_labels(room_labels_from_png(segmentation), _map_transform(segmentation))
 
 
-def build_methods(names: list[str], iterations: int, seed: int) -> dict[str, Method]:
-    """The method table for ``names`` (see the module doc)."""
+def build_methods(names: list[str], iterations: int, seed: int, **extra: Any) -> dict[str, Method]:
+    """The method table for ``names`` (see the module doc); ``extra`` goes to the pipeline's options."""
     table: dict[str, Method] = {}
     for name in names:
         if name == "oracle":
             table[name] = oracle
         elif name in DEFAULT_METHODS:
-            table[name] = pipeline_method(name, iterations, seed)
+            table[name] = pipeline_method(name, iterations, seed, **extra)
         else:
             raise InputError(f"unknown method {name!r}; choose from {', '.join((*DEFAULT_METHODS, 'oracle'))}")
     return table
@@ -114,14 +116,12 @@ def find_scenes(folder: Path) -> list[tuple[Path, Path]]:
 
 
 def simulate(preset: str, count: int, seed: int, out: Path) -> None:
-    """Write ``count`` simulated scenes into ``out`` with ``montescan sim``."""
-    from cli.main import COMMANDS, main
-
-    if "sim" not in COMMANDS:
-        raise InputError("the simulator (montescan sim) is not available; pass --data DIR with scenes")
-    code = main(["sim", "--preset", preset, "--count", str(count), "--seed", str(seed), "--out", str(out)])
-    if code != 0:
-        raise InputError(f"montescan sim failed with exit code {code}")
+    """Write ``count`` simulated scenes of ``preset`` into ``out`` (``services.sim``, imported lazily)."""
+    try:
+        from services.sim.dataset import write_dataset
+    except ImportError as exc:
+        raise InputError(f"the simulator is not available ({exc}); pass --data DIR with scenes") from exc
+    write_dataset(preset, count, seed, out)
 
 
 # -- runs ---------------------------------------------------------------------------------------
@@ -282,7 +282,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", default="default", help="simulator preset (montescan sim --preset)")
+    parser.add_argument("--preset", default="s3d-like", help="simulator preset (services/sim/presets.py)")
     parser.add_argument("--count", type=int, default=20, help="simulated scenes when --data is not given")
     parser.add_argument("--seed", type=int, default=0, help="simulator and search seed")
     parser.add_argument("--data", type=Path, help="folder of simulated scenes (STEM.ply + STEM.geojson)")
@@ -305,7 +305,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if args.count < 1 or args.iterations < 1:
         raise InputError("--count and --iterations must be >= 1")
-    methods = build_methods([m.strip() for m in args.methods.split(",") if m.strip()], args.iterations, args.seed)
+    names = [m.strip() for m in args.methods.split(",") if m.strip()]
+    methods = build_methods(names, args.iterations, args.seed)
+    map_methods = build_methods(names, args.iterations, args.seed, resolution_m=MAP_RESOLUTION_M)
     rows: list[dict[str, Any]] = []
     notes: list[str] = []
     with tempfile.TemporaryDirectory(prefix="montescan-bench-") as tmp:
@@ -329,7 +331,7 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append(run_scenes(name, method, scenes, label).summary())
                 print(f"done: {name} on {len(scenes)} scene(s)", file=sys.stderr)
             if maps:
-                rows.append(run_maps(name, method, maps).summary())
+                rows.append(run_maps(name, map_methods[name], maps).summary())
                 print(f"done: {name} on {len(maps)} real map(s)", file=sys.stderr)
     print(format_table(rows))
     for row in rows:

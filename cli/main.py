@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from services.errors import MonteScanError
 
-COMMANDS: tuple[str, ...] = ("info", "bench", "eval", "serve", "worker", "keys", "train")
+COMMANDS: tuple[str, ...] = ("info", "bench", "eval", "serve", "worker", "keys", "train", "sim", "floorplan", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:

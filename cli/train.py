@@ -15,7 +15,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("train", help="train the metric network or the room segmenter")
     parser.add_argument("model", choices=("metric", "segmenter"), help="which learned part to train")
     parser.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
-    parser.add_argument("--preset", default=None, help="simulator preset (default s3d-like)")
+    parser.add_argument("--preset", default=None, help="training presets, comma-separated, used in turn")
+    parser.add_argument("--val-preset", default=None, help="held-out preset (default s3d-like)")
     parser.add_argument("--train-scenes", type=int, default=None, help="simulated training scenes")
     parser.add_argument("--val-scenes", type=int, default=None, help="simulated held-out scenes")
     parser.add_argument("--steps", type=int, default=None, help="optimiser steps")
@@ -36,7 +37,7 @@ def _config(args: argparse.Namespace):
     else:
         from models.train_segmenter import SegmenterTrainConfig as Config
     config = Config()
-    for name in ("seed", "preset", "train_scenes", "val_scenes", "steps", "batch_size", "threads", "out"):
+    for name in ("seed", "preset", "val_preset", "train_scenes", "val_scenes", "steps", "batch_size", "threads", "out"):
         value = getattr(args, name)
         if value is not None:
             setattr(config, name, value)
@@ -119,8 +120,8 @@ def run(args: argparse.Namespace) -> int:
     bar.close()
     history["total_seconds"] = time.time() - started
     curve = args.curve or CARDS / f"{args.model}_curve.png"
-    plot_curve(history, keys, curve, f"{args.model}: held-out {config.preset} validation")
-    (CARDS / f"{args.model}_history.json").write_text(json.dumps(history, indent=1, default=str))
+    plot_curve(history, keys, curve, f"{args.model}: held-out {config.val_preset} validation")
+    curve.with_name(f"{args.model}_history.json").write_text(json.dumps(history, indent=1, default=str))
     print(
         json.dumps(
             {

@@ -208,6 +208,16 @@ def sample_plan(gt_plan: Plan, gt_masks: np.ndarray, rng: np.random.Generator) -
     return proposal_plan(gt_masks, rng)
 
 
+DENSITY_GAIN = (0.6, 4.0)  # range of the random gain on density maps (log-uniform), see ``random_gain``
+
+
+def random_gain(density: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The density map times a log-uniform gain in DENSITY_GAIN, clipped to [0, 1]: maps normalised by a
+    high percentile (``density.py``) and by the wall level (``evidence.py``) differ by a factor 1.5-4."""
+    gain = float(np.exp(rng.uniform(np.log(DENSITY_GAIN[0]), np.log(DENSITY_GAIN[1]))))
+    return np.clip(density * gain, 0.0, 1.0).astype(np.float32)
+
+
 def nonempty(masks: np.ndarray) -> np.ndarray:
     """The masks (R, H, W) with at least one pixel."""
     return masks[masks.reshape(len(masks), -1).any(1)] if len(masks) else masks

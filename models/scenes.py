@@ -7,6 +7,7 @@ walls with door gaps, clutter and speckle) so that the segmenter also generalise
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,11 +15,6 @@ import cv2
 import numpy as np
 
 from models import data
-from services.errors import InputError
-
-OCCUPIED_BELOW = 128  # grey level under which an occupancy-map pixel is an obstacle (black = wall)
-FREE_ABOVE = 250  # grey level from which it is free floor (white)
-FREE_LEVEL = 0.1  # density given to free floor
 
 
 @dataclass
@@ -31,6 +27,7 @@ class Scene:
     metres_per_pixel: float
     masks: np.ndarray = field(default=None)  # type: ignore[assignment]
     name: str = ""
+    free: np.ndarray | None = None  # known free space (occupancy maps)
 
     def __post_init__(self) -> None:
         if self.masks is None:
@@ -50,17 +47,21 @@ def plan_to_pixels(plan, transform) -> list[np.ndarray]:
     return rooms
 
 
-def simulated_scene(preset: str, seed: int, size: int = 256) -> Scene:
-    """One simulator scene: its density map framed in ``size`` px and its ground-truth rooms."""
-    from services import sim
+def simulated_scene(preset: str, seed: int, index: int, size: int = 256) -> Scene:
+    """Scene ``index`` of the simulator (``services.sim.generate_scene``): the density map of its scan in the
+    ``size`` px frame (``services.floorplan.density``) and its ground-truth rooms (first storey)."""
+    from services.floorplan.density import density_map
+    from services.sim import generate_scene
 
-    result = sim.simulate_plan(preset=preset, seed=seed, size=size)
-    density, transform, plan = result.density.image, result.density.transform, result.plan
+    sim_scene = generate_scene(preset, seed, index)
+    density = density_map(sim_scene.points, size=size)
+    plan = sim_scene.plan
+    plan.rooms = [room for room in plan.rooms if room.level in (None, 0)]
     return Scene(
-        np.clip(density.astype(np.float32), 0, 1),
-        plan_to_pixels(plan, transform),
-        transform.metres_per_pixel,
-        name=f"{preset}-{seed}",
+        density.image.astype(np.float32),
+        plan_to_pixels(plan, density.transform),
+        density.transform.metres_per_pixel,
+        name=f"{preset}-{seed}-{index}",
     )
 
 
@@ -73,7 +74,7 @@ def _cached(path: Path | None, make) -> Scene:
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         rooms = {f"room{i}": r for i, r in enumerate(scene.rooms_px)}
-        tmp = path.with_suffix(".tmp.npz")
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
         np.savez_compressed(
             tmp, density=scene.density, mpp=scene.metres_per_pixel, name=scene.name, count=len(scene.rooms_px), **rooms
         )
@@ -84,41 +85,34 @@ def _cached(path: Path | None, make) -> Scene:
 def simulated_scenes(
     preset: str, count: int, seed: int, size: int = 256, cache_dir: Path | None = None, progress=None
 ) -> list[Scene]:
-    """``count`` simulator scenes reproducible from ``seed`` (scene i uses seed ``seed * 100003 + i``).
+    """``count`` simulator scenes reproducible from ``seed`` (scene i: ``generate_scene(preset, seed, i)``).
+
+    ``preset``: a preset name, or several separated by commas, used in turn (scene i: preset i mod k).
 
     ``cache_dir``: keep each simulated scene there as .npz and reuse it (simulation is deterministic).
     """
+    names = [name.strip() for name in preset.split(",") if name.strip()]
     scenes = []
     for i in range(count):
-        scene_seed = seed * 100_003 + i
-        path = Path(cache_dir) / f"{preset}-{size}-{scene_seed}.npz" if cache_dir is not None else None
-        scenes.append(_cached(path, lambda s=scene_seed: simulated_scene(preset, s, size)))
+        name = names[i % len(names)]
+        path = Path(cache_dir) / f"{name}-{size}-{seed}-{i}.npz" if cache_dir is not None else None
+        scenes.append(_cached(path, lambda n=name, i=i: simulated_scene(n, seed, i, size)))
         if progress:
             progress(i + 1, count)
     return scenes
 
 
-def occupancy_to_density(grey: np.ndarray, free_level: float = FREE_LEVEL) -> np.ndarray:
-    """8-bit occupancy map (black = obstacle, white = free, grey = unknown) -> density (H, W) like a scan's:
-    obstacles 1, free floor ``free_level`` (a scanned floor has points), unknown 0."""
-    grey = np.asarray(grey)
-    if grey.ndim != 2:
-        raise InputError(f"an occupancy map must be a 2-D grey image, got shape {grey.shape}")
-    density = np.where(grey >= FREE_ABOVE, free_level, 0.0).astype(np.float32)
-    density[grey < OCCUPIED_BELOW] = 1.0
-    return density
-
-
 def occupancy_scene(map_path: Path, segmentation_path: Path, metres_per_pixel: float = 0.05) -> Scene:
-    """A real occupancy map and its ground-truth segmentation PNG (each white component one room)."""
+    """A real occupancy map read as the pipeline reads it (``services.io.raster.read_top_view``: walls = 1)
+    and its ground-truth segmentation PNG (each white component one room); ``free``: known free space."""
     from services.eval.masks import room_masks_from_label_png
+    from services.io.raster import read_top_view
 
-    grey = cv2.imread(str(map_path), cv2.IMREAD_GRAYSCALE)
-    if grey is None:
-        raise InputError(f"cannot read occupancy map {map_path}")
+    top = read_top_view(map_path, kind="occupancy", resolution_m=metres_per_pixel)
     masks = room_masks_from_label_png(segmentation_path)
-    stack = np.stack(masks) if masks else np.zeros((0, *grey.shape), dtype=bool)
-    return Scene(occupancy_to_density(grey), [], metres_per_pixel, masks=stack, name=Path(map_path).stem)
+    stack = np.stack(masks) if masks else np.zeros((0, *top.shape), dtype=bool)
+    density = top.density.astype(np.float32)
+    return Scene(density, [], top.transform.metres_per_pixel, masks=stack, name=Path(map_path).stem, free=top.free)
 
 
 def occupancy_like(scene: Scene, rng: np.random.Generator) -> Scene:

@@ -149,13 +149,20 @@ def instances_from_maps(
     thresholds: Sequence[float] = THRESHOLDS,
     min_area_px: int = 30,
     dedupe_iou: float = 0.95,
+    erosions_px: Sequence[float] = (0.0,),
 ) -> list[np.ndarray]:
-    """Room instances (list of (H, W) bool masks) at every boundary threshold, near-duplicates removed."""
+    """Room instances (list of (H, W) bool masks) at every boundary threshold, near-duplicates removed.
+
+    ``erosions_px``: seeds are also cut back to pixels farther than each value from a non-seed pixel,
+    which separates rooms joined by an opening narrower than twice that value.
+    """
     region = interior > 0.5
     masks: list[np.ndarray] = []
     kept: list[tuple[np.ndarray, tuple[int, int, int, int], int]] = []  # (crop, box, area)
-    for t in thresholds:
+    for t, erosion in ((t, e) for e in erosions_px for t in thresholds):
         seeds = (region & (boundary < t)).astype(np.uint8)
+        if erosion > 0:
+            seeds = (cv2.distanceTransform(seeds, cv2.DIST_L2, 3) > erosion).astype(np.uint8)
         count, markers = cv2.connectedComponents(seeds, connectivity=4)
         sizes = np.bincount(markers.ravel(), minlength=count)
         small = sizes < min_area_px
@@ -197,10 +204,11 @@ def segment_instances(
     network: RoomSegmenter | None = None,
     metres_per_pixel: float | None = None,
     min_area_px: int = 30,
+    erosions_px: Sequence[float] = (0.0,),
 ) -> list[np.ndarray]:
     """Room segments of a density map (H, W): list of (H, W) bool masks over all ``thresholds`` (see module doc)."""
     interior, boundary = predict_maps(density, network, metres_per_pixel)
-    return instances_from_maps(interior, boundary, thresholds, min_area_px)
+    return instances_from_maps(interior, boundary, thresholds, min_area_px, erosions_px=erosions_px)
 
 
 class LearnedSegmenter:

@@ -30,16 +30,17 @@ class MetricTrainConfig:
     """Defaults reproduce the shipped weights (see ``models/cards/metric.md``)."""
 
     seed: int = 0
-    preset: str = "s3d-like"
-    train_scenes: int = 240
+    preset: str = "s3d-like,s3d-like,nonmanhattan,hard"  # training scenes use these in turn
+    val_preset: str = "s3d-like"
+    train_scenes: int = 320
     val_scenes: int = 40
-    steps: int = 1500
-    batch_size: int = 12
+    steps: int = 800
+    batch_size: int = 8
     lr: float = 1e-3
-    width: int = 16
-    val_every: int = 150
-    val_plans_per_scene: int = 8
-    ranking_plans_per_scene: int = 16
+    width: int = 12
+    val_every: int = 100
+    val_plans_per_scene: int = 6
+    ranking_plans_per_scene: int = 12
     threads: int = 1
     out: Path = field(default_factory=lambda: WEIGHTS)
 
@@ -68,7 +69,7 @@ def make_example(scene: Scene, rng: np.random.Generator, plan: data.Plan | None 
         plan = data.sample_plan(gt_plan, data.plan_masks(gt_plan, density.shape), rng)
     if augment:
         density, (gt_plan, plan) = data.augment_scene(density, [gt_plan, plan], rng)
-        density = np.clip(density * rng.uniform(0.6, 1.6), 0.0, 1.0)  # robust to the map's normalisation
+        density = data.random_gain(density, rng)
     shape = density.shape
     gt_masks = data.plan_masks(gt_plan, shape)
     pred_masks = data.plan_masks(plan, shape)

@@ -31,18 +31,19 @@ class SegmenterTrainConfig:
     """Defaults reproduce the shipped weights (see ``models/cards/segmenter.md``)."""
 
     seed: int = 0
-    preset: str = "s3d-like"
-    train_scenes: int = 240
+    preset: str = "s3d-like,s3d-like,nonmanhattan,hard"  # training scenes use these in turn
+    val_preset: str = "s3d-like"
+    train_scenes: int = 320
     val_scenes: int = 40
-    steps: int = 1500
+    steps: int = 800
     batch_size: int = 8
-    crop: int = 128
+    crop: int = 96
     lr: float = 1e-3
-    width: int = 16
+    width: int = 12
     levels: int = 4
     occupancy_share: float = 0.35
     boundary_weight: float = 3.0
-    val_every: int = 150
+    val_every: int = 100
     threads: int = 1
     out: Path = field(default_factory=lambda: WEIGHTS)
 
@@ -62,8 +63,7 @@ def make_crop(scene: Scene, rng: np.random.Generator, crop: int) -> tuple[np.nda
     if rng.random() < 0.5:
         stack = stack[:, :, ::-1]
     stack = np.ascontiguousarray(stack)
-    density = np.clip(stack[:1] * rng.uniform(0.6, 1.6), 0.0, 1.0)  # robust to the map's normalisation
-    return density, stack[1:]
+    return data.random_gain(stack[:1], rng), stack[1:]
 
 
 def proposal_scores(masks: Sequence[np.ndarray], gt: np.ndarray) -> tuple[int, int, int]:

@@ -36,6 +36,9 @@ from services.engine.game import Game, GameState, Move, Objective, Proposal
 from services.engine.refine import Refinement
 from services.errors import Cancelled, InputError
 
+import os
+AMAF_MAX = bool(int(os.environ.get("AMAF_MAX", "0")))
+
 
 @dataclass
 class SearchConfig:
@@ -59,7 +62,8 @@ class SearchConfig:
     final_refine_steps: int = 0
     refine_tolerance: float = 1e-4
     rollout_incumbent: float = 0.0
-    local_normalisation: bool = False
+    mean_weight: float = 0.0
+    rave: float = 0.0
     seed: int = 0
     return_on_cancel: bool = False
 
@@ -107,15 +111,17 @@ class SearchResult:
 
 
 class _Node:
-    __slots__ = ("state", "moves", "children", "untried", "visits", "best", "exhausted")
+    __slots__ = ("state", "key", "moves", "children", "untried", "visits", "best", "total", "exhausted")
 
-    def __init__(self, state: GameState):
+    def __init__(self, state: GameState, key: object = None):
         self.state = state
+        self.key = key  # the move that led here: a proposal id, or ("empty", level)
         self.moves: list[Move] | None = None
         self.children: list[_Node | None] = []
         self.untried: list[int] = []
         self.visits = 0
         self.best = -math.inf
+        self.total = 0.0
         self.exhausted = False
 
 
@@ -145,11 +151,12 @@ class _Search:
         self.hi = -math.inf
         self.best = -math.inf
         self.incumbent: frozenset[int] = frozenset()
+        self.amaf: dict[object, list[float]] = {}
         self.root = self._new_node(game.initial_state())
 
-    def _new_node(self, state: GameState) -> _Node:
+    def _new_node(self, state: GameState, key: object = None) -> _Node:
         self.stats.nodes += 1
-        return _Node(state)
+        return _Node(state, key)
 
     def _expand(self, node: _Node) -> list[Move]:
         moves = self.game.legal_moves(node.state)
@@ -161,7 +168,9 @@ class _Search:
     def _child(self, node: _Node, i: int) -> _Node:
         child = node.children[i]
         if child is None:
-            child = self._new_node(self.game.step(node.state, node.moves[i]))  # type: ignore[index]
+            move = node.moves[i]  # type: ignore[index]
+            key = ("empty", self.game.current_level(node.state)) if move is None else move.id
+            child = self._new_node(self.game.step(node.state, move), key)
             node.children[i] = child
             node.untried.remove(i)
         return child
@@ -233,8 +242,20 @@ class _Search:
         if score > self.best:
             self.best = score
             self.incumbent = frozenset(node.state.selected_ids)
+        if self.config.rave > 0:
+            amaf = self.amaf
+            for n in path[1:]:
+                entry = amaf.get(n.key)
+                if entry is None:
+                    amaf[n.key] = [1, score, score]
+                else:
+                    entry[0] += 1
+                    entry[1] += score
+                    if score > entry[2]:
+                        entry[2] = score
         for n in path:
             n.visits += 1
+            n.total += score
             if score > n.best:
                 n.best = score
         # Exhaustion moves upward while every child is tried and exhausted.
@@ -263,18 +284,21 @@ class _Search:
 
     def _ucb(self, node: _Node, c_t: float) -> int:
         children = node.children
-        if self.config.local_normalisation:
-            bests = [ch.best for ch in children]  # type: ignore[union-attr]
-            lo, hi = min(bests), max(bests)
-        else:
-            lo, hi = self.lo, self.hi
+        lo, hi = self.lo, self.hi
         inv = 1.0 / (hi - lo) if hi > lo else 0.0
         log_n = 2.0 * math.log(max(node.visits, 1))
+        mix = self.config.mean_weight
+        rave = self.config.rave
         best_i, best_u = -1, -math.inf
         for i, ch in enumerate(children):
             if ch.exhausted:  # type: ignore[union-attr]
                 continue
-            u = (ch.best - lo) * inv + c_t * math.sqrt(log_n / ch.visits)  # type: ignore[union-attr]
+            q = ch.best if mix == 0.0 else (1.0 - mix) * ch.best + mix * ch.total / ch.visits  # type: ignore[union-attr]
+            if rave > 0:
+                a = self.amaf[ch.key]  # type: ignore[union-attr]
+                beta = math.sqrt(rave / (3.0 * ch.visits + rave))  # type: ignore[union-attr]
+                q = (1.0 - beta) * q + beta * (a[2] if AMAF_MAX else a[1] / a[0])
+            u = (q - lo) * inv + c_t * math.sqrt(log_n / ch.visits)  # type: ignore[union-attr]
             if u > best_u:
                 best_i, best_u = i, u
         if best_i < 0:  # all exhausted but the node is not (cannot happen; keep going safely)

@@ -11,10 +11,12 @@ Soft winding number (paper Eq. W), for a pixel ``m`` and consecutive vertices ``
     W(m, P) = 1 / (2 pi) * sum_(a, b) s(det(am, bm)) * angle(a m b),
     s(x) = c x / (1 + |c x|),   angle = atan2(|det|, dot) in [0, pi]
 
-``det`` is measured in units of ``unit`` pixels (default 256 px, the side of the paper's density
-maps, i.e. unit-square coordinates there), so ``c = sharpness = 1000`` behaves as in the paper:
-the soft edge is about one pixel wide for a 50 px edge. Pass ``unit`` explicitly to keep the edge
-softness fixed across map resolutions. The winding is evaluated only inside each polygon's
+``det`` is measured in units of ``unit`` pixels (default 32 px, so that ``c = sharpness = 1000``
+gives ``c det ~ det / px^2``): at distance d px inside an edge of length L px the soft sign is
+about ``L d / (1 + L d)``, i.e. sub-pixel edges for room-sized polygons while the 1/x tail of the
+soft sign still carries gradients across the box. Raise ``unit`` for softer edges (e.g. 256 px
+makes unit-square coordinates of a 256 px map, the paper's density-map size).
+The winding is evaluated only inside each polygon's
 bounding box grown by ``pad`` pixels (zero elsewhere), batched over polygons in memory-bounded
 chunks, with a hand-written backward pass (the rasteriser is the inner loop of refinement).
 """
@@ -22,7 +24,7 @@ chunks, with a hand-written backward pass (the rasteriser is the inner loop of r
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -31,66 +33,76 @@ from services.errors import InputError, LimitExceeded
 
 #: Largest number of (ring, edge, pixel) winding terms evaluated at once; bounds peak memory.
 CHUNK_ELEMENTS = 1 << 22
+#: Chunks up to this many terms keep their forward intermediates for the backward pass.
+SAVE_ELEMENTS = 1 << 21
 #: Largest raster the renderer accepts (pixels).
 MAX_PIXELS = 1 << 26
 
 
 class _SoftWinding(torch.autograd.Function):
-    """Sum over edges of ``s(c' det) * angle``, per ring and crop pixel (without the 1/2pi).
+    """Sum over edges of ``s(c det) * angle``, per ring and crop pixel (without the 1/2pi).
 
     Inputs: ``a`` and ``b`` (R, E, 2) edge start/end vertices, ``gu`` (R, w) and ``gv`` (R, h)
     pixel-centre coordinates of each ring's crop, ``c`` the sharpness in 1/px^2.
-    Output: (R, h, w).
+    Output: (R, h, w). The backward pass is analytic; ``ax, bx`` vary along w only and
+    ``ay, by`` along h only, so the vertex gradients reduce to row and column sums.
     """
 
     @staticmethod
-    def forward(ctx, a, b, gu, gv, c):  # type: ignore[override]
+    def _terms(a, b, gu, gv, c):
         ax = a[..., 0, None, None] - gu[:, None, None, :]  # (R, E, 1, w)
         ay = a[..., 1, None, None] - gv[:, None, :, None]  # (R, E, h, 1)
         bx = b[..., 0, None, None] - gu[:, None, None, :]
         by = b[..., 1, None, None] - gv[:, None, :, None]
-        det = ax * by - ay * bx  # (R, E, h, w)
-        dot = ax * bx + ay * by
-        cabs = det.abs().mul_(c)
-        angle = torch.atan2(det.abs(), dot)
-        # s(c det) * angle = c det angle / (1 + c |det|)
-        out = (det * c).mul_(angle).div_(cabs.add_(1.0)).sum(dim=1)
-        ctx.save_for_backward(a, b, gu, gv)
+        det = torch.mul(ax, by).addcmul_(ay, bx, value=-1.0)  # (R, E, h, w)
+        dot = (ax * bx) + (ay * by)
+        angle = torch.atan2(det.abs(), dot)  # angle(a m b) in [0, pi]
+        denom = det.abs().mul_(c).add_(1.0)  # 1 + c |det|
+        return ax, ay, bx, by, det, dot, angle, denom
+
+    @staticmethod
+    def forward(ctx, a, b, gu, gv, c):  # type: ignore[override]
+        _, _, _, _, det, dot, angle, denom = _SoftWinding._terms(a, b, gu, gv, c)
+        out = (det * angle).div_(denom).sum(dim=1).mul_(c)  # sum_edges s(c det) * angle
         ctx.c = c
+        ctx.keep = det.numel() <= SAVE_ELEMENTS
+        if ctx.keep:
+            ctx.save_for_backward(a, b, gu, gv, det, dot, angle, denom)
+        else:
+            ctx.save_for_backward(a, b, gu, gv)
         return out
 
     @staticmethod
     def backward(ctx, grad):  # type: ignore[override]
-        a, b, gu, gv = ctx.saved_tensors
         c = ctx.c
-        ax = a[..., 0, None, None] - gu[:, None, None, :]
-        ay = a[..., 1, None, None] - gv[:, None, :, None]
-        bx = b[..., 0, None, None] - gu[:, None, None, :]
-        by = b[..., 1, None, None] - gv[:, None, :, None]
-        det = ax * by - ay * bx
-        dot = ax * bx + ay * by
-        adet = det.abs()
-        angle = torch.atan2(adet, dot)
-        r2 = (det * det).add_(dot * dot).clamp_(min=torch.finfo(det.dtype).tiny)
-        denom = (adet * c).add_(1.0)
+        if ctx.keep:
+            a, b, gu, gv, det, dot, angle, denom = ctx.saved_tensors
+            ax = a[..., 0, None, None] - gu[:, None, None, :]
+            ay = a[..., 1, None, None] - gv[:, None, :, None]
+            bx = b[..., 0, None, None] - gu[:, None, None, :]
+            by = b[..., 1, None, None] - gv[:, None, :, None]
+        else:
+            a, b, gu, gv = ctx.saved_tensors
+            ax, ay, bx, by, det, dot, angle, denom = _SoftWinding._terms(a, b, gu, gv, c)
         g = grad[:, None]  # (R, 1, h, w)
-        # f = s * angle: df/ddet = s' angle + |s| dot / r2, df/ddot = -s |det| / r2 = -|s| det / r2
-        abs_s = (adet * c).div_(denom)
-        inv_r2_s = abs_s.div_(r2)  # |s| / r2
-        g_det = angle.mul_(c).div_(denom.mul_(denom)).add_(inv_r2_s * dot).mul_(g)
-        g_dot = inv_r2_s.mul_(det).mul_(g).neg_()
-        # det = ax by - ay bx, dot = ax bx + ay by; ax, bx vary along w only, ay, by along h only.
+        # f = s angle, s = c det / (1 + c |det|), angle = atan2(|det|, dot), r2 = det^2 + dot^2 = |a|^2 |b|^2:
+        # df/ddet = c angle / (1 + c|det|)^2 + c |det| dot / ((1 + c|det|) r2), df/ddot = -c |det| det / (...)
+        r2 = ((ax * ax) + (ay * ay)).mul_((bx * bx) + (by * by)).mul_(denom)
+        q = det.abs().div_(r2.clamp_(min=torch.finfo(det.dtype).tiny))  # |det| / ((1 + c|det|) r2)
+        g_det = (angle / denom).div_(denom).addcmul_(q, dot).mul_(g)
+        g_dot = q.mul_(det).mul_(g)  # the negated df/ddot
+        # det = ax by - ay bx, dot = ax bx + ay by.
         det_h, det_w = g_det.sum(dim=3), g_det.sum(dim=2)  # (R, E, h), (R, E, w)
         dot_h, dot_w = g_dot.sum(dim=3), g_dot.sum(dim=2)
         ax, bx = ax[:, :, 0, :], bx[:, :, 0, :]
         ay, by = ay[:, :, :, 0], by[:, :, :, 0]
         ga = torch.stack(
-            ((det_h * by).sum(-1) + (dot_w * bx).sum(-1), -(det_w * bx).sum(-1) + (dot_h * by).sum(-1)), dim=-1
+            ((det_h * by).sum(-1) - (dot_w * bx).sum(-1), -(det_w * bx).sum(-1) - (dot_h * by).sum(-1)), dim=-1
         )
         gb = torch.stack(
-            (-(det_h * ay).sum(-1) + (dot_w * ax).sum(-1), (det_w * ax).sum(-1) + (dot_h * ay).sum(-1)), dim=-1
+            (-(det_h * ay).sum(-1) - (dot_w * ax).sum(-1), (det_w * ax).sum(-1) - (dot_h * ay).sum(-1)), dim=-1
         )
-        return ga, gb, None, None, None
+        return ga.mul_(c), gb.mul_(c), None, None, None
 
 
 def signed_area(ring: torch.Tensor) -> torch.Tensor:
@@ -131,6 +143,28 @@ class BoxMasks:
             out = out.index_add(0, self._flat_index(crops, top, left, self.width).reshape(-1), flat)
         return out.reshape(self.height, self.width)
 
+    def accumulate(self, values: Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]) -> torch.Tensor:
+        """sum_i R(P_i) * value_i as an (H, W, *C) image.
+
+        ``values(index, u, v)`` gets polygon indices (k,), pixel columns ``u`` (k, 1, w) and rows
+        ``v`` (k, h, 1) of a block and returns per-pixel values (k, h, w, *C) broadcastable.
+        """
+        ref = self.blocks[0][1]
+        out: torch.Tensor | None = None
+        for index, crops, top, left in self.blocks:
+            k, h, w = crops.shape
+            u = (left[:, None, None] + torch.arange(w, device=ref.device)[None, None, :]).to(ref.dtype)
+            v = (top[:, None, None] + torch.arange(h, device=ref.device)[None, :, None]).to(ref.dtype)
+            val = values(index, u, v)
+            extra = val.shape[3:]
+            val = torch.broadcast_to(val, (k, h, w, *extra)) * crops.reshape(k, h, w, *([1] * len(extra)))
+            if out is None:
+                out = ref.new_zeros(self.height * self.width, *extra)
+            flat = self._flat_index(crops, top, left, self.width).reshape(-1)
+            out = out.index_add(0, flat, val.reshape(k * h * w, *extra))
+        assert out is not None
+        return out.reshape(self.height, self.width, *out.shape[1:])
+
     def dense(self) -> torch.Tensor:
         """(P, H, W) soft masks."""
         ref = self.blocks[0][1]
@@ -164,7 +198,7 @@ def rasterize_boxes(
     *,
     sharpness: float = 1000.0,
     pad: int = 2,
-    unit: float = 256.0,
+    unit: float = 32.0,
 ) -> BoxMasks:
     """Soft masks R(P_i) of the polygons as bounding-box crops (see module doc for conventions).
 
@@ -254,7 +288,7 @@ def rasterize(
     *,
     sharpness: float = 1000.0,
     pad: int = 2,
-    unit: float = 256.0,
+    unit: float = 32.0,
 ) -> torch.Tensor:
     """R(P): (P, H, W) soft masks in [0, 1] of ``polygons[i]`` = list of (n, 2) (u, v) rings."""
     return rasterize_boxes(polygons, height, width, sharpness=sharpness, pad=pad, unit=unit).dense()
@@ -266,7 +300,7 @@ def rasterize_full(
     width: int,
     *,
     sharpness: float = 1000.0,
-    unit: float = 256.0,
+    unit: float = 32.0,
 ) -> torch.Tensor:
     """Reference R(P) evaluated on every pixel with plain autograd (no boxes); (P, H, W).
 

@@ -34,7 +34,7 @@ import numpy as np
 from scipy.spatial.distance import cdist
 from shapely.geometry import Polygon
 
-from services.errors import InputError
+from services.errors import InputError, LimitExceeded
 from services.eval.angles import corner_angles
 from services.eval.masks import RoomMask, masks_from_arrays, masks_from_labels, rasterise
 from services.floorplan.plan import FloorPlan
@@ -45,6 +45,8 @@ EROSION_KERNEL = 5  # px, Structured3D setting of the published evaluator
 CORNER_THRESHOLD = 10.0  # px
 ANGLE_THRESHOLD = 5.0  # degrees
 ROOMFORMER_FILTER = {"min_corners": 4, "min_area": 100.0}  # RoomFormer's wrapper: drop rooms below these first
+MAX_FRAME_PIXELS = 64_000_000  # largest evaluation frame H * W
+MAX_ROOMS = 2_000  # most rooms per scene on either side
 
 PolygonLike = np.ndarray | Sequence[np.ndarray] | Polygon
 MasksLike = np.ndarray | Sequence[np.ndarray] | Sequence[RoomMask]
@@ -73,7 +75,7 @@ def as_rings(polygon: PolygonLike) -> list[np.ndarray]:
         if len(ring) > 1 and np.array_equal(ring[0], ring[-1]):
             ring = ring[:-1]
         if len(ring) < 3:
-            raise InputError(f"a polygon ring needs at least 3 distinct-position vertices, got {len(ring)}")
+            raise InputError(f"a polygon ring needs at least 3 vertices, got {len(ring)}")
         rings.append(np.rint(ring).astype(np.int64))
     if not rings:
         raise InputError("a polygon needs at least one ring")
@@ -156,8 +158,19 @@ class RoomMatch:
     correct: np.ndarray
 
 
+def _check_limits(pred: int, gt: int, size: tuple[int, int] | None = None) -> None:
+    if max(pred, gt) > MAX_ROOMS:
+        raise LimitExceeded(f"{max(pred, gt)} rooms in one scene exceed the limit of {MAX_ROOMS}")
+    if size is not None:
+        if min(size) < 1:
+            raise InputError(f"the evaluation frame must be at least 1 x 1 pixels, got {size}")
+        if size[0] * size[1] > MAX_FRAME_PIXELS:
+            raise LimitExceeded(f"a {size[0]} x {size[1]} frame exceeds the limit of {MAX_FRAME_PIXELS:,} pixels")
+
+
 def match_rooms(pred: list[RoomMask], gt: list[RoomMask], erosion: int = EROSION_KERNEL) -> RoomMatch:
     """Greedy room matching of the published evaluator (largest GT first, IoU with +1, overlap veto)."""
+    _check_limits(len(pred), len(gt))
     gt_area = np.array([m.area for m in gt], dtype=np.float64)
     pred_area = np.array([m.area for m in pred], dtype=np.float64)
     inter = np.array([[g.intersection(p) for p in pred] for g in gt], dtype=np.float64).reshape(len(gt), len(pred))
@@ -221,6 +234,7 @@ def evaluate_scene(
         raise InputError(f"scene {name or '?'}: the ground truth has no rooms")
     pred = drop_small_rooms([as_rings(p) for p in pred_polygons], min_corners, min_area)
     size = (int(size[0]), int(size[1]))
+    _check_limits(len(pred), len(gt), size)
     match = match_rooms([rasterise(r, size) for r in pred], [rasterise(r, size) for r in gt])
     corner_hits = angle_hits = 0
     for p in np.flatnonzero(match.correct):

@@ -159,11 +159,20 @@ def density_map(
     width, height = transform.width, transform.height
     if z_bin_m is not None:
         return _occupancy_map(points, transform, z_range, percentile, float(z_bin_m))
-    counts = np.zeros(width * height + 1, dtype=np.int64)  # the last bin collects dropped points
+    bins = width * height + 1  # the last bin collects dropped points
+    counts = np.zeros(bins, dtype=np.int64)
     total = 0
+    pending: list[np.ndarray] = []  # pixel indices buffered until a bincount pays for its O(W * H) pass
+    buffered = 0
     for chunk in _chunks(points):
         total += len(chunk)
-        counts += np.bincount(_flat_pixels(chunk, transform, z_range), minlength=width * height + 1)
+        pending.append(_flat_pixels(chunk, transform, z_range))
+        buffered += len(chunk)
+        if buffered >= bins:
+            counts += np.bincount(np.concatenate(pending), minlength=bins)
+            pending, buffered = [], 0
+    if pending:
+        counts += np.bincount(np.concatenate(pending), minlength=bins)
     binned = total - int(counts[-1])
     counts = counts[:-1]
     if total == 0:

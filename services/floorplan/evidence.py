@@ -15,6 +15,8 @@ import numpy as np
 from scipy import ndimage
 from skimage.filters import threshold_otsu
 
+from services.floorplan.transform import PixelTransform
+
 
 @dataclass(frozen=True)
 class EvidenceConfig:
@@ -22,8 +24,12 @@ class EvidenceConfig:
 
     wall_quantile: float = 0.98
     footprint_closing_m: float = 0.25
-    max_filled_hole_m2: float = 1.5
+    footprint_fill: float = 0.2
+    max_filled_hole_m2: float = 3.0
     wall_blur_m: float = 0.1
+    height_bin_m: float = 0.1
+    enclosure_closing_m: float = 0.5
+    wall_min_extent_m: float = 0.3
 
 
 @dataclass
@@ -78,14 +84,53 @@ def wall_threshold(density: np.ndarray) -> float:
     return float(np.exp(threshold_otsu(logs)))
 
 
+def enclosed_by(wall: np.ndarray, closing_px: float) -> np.ndarray:
+    """Pixels enclosed by the walls once gaps (doors, windows) up to ``2 * closing_px`` are closed."""
+    closed = cv2.morphologyEx(wall.astype(np.uint8), cv2.MORPH_CLOSE, _disk(closing_px)) > 0
+    return ndimage.binary_fill_holes(closed)
+
+
+def scanned_footprint(image: np.ndarray, mpp: float, config: EvidenceConfig) -> np.ndarray:
+    """Pixels whose neighbourhood (Gaussian, sigma = footprint_closing_m / 2) is mostly non-empty: the
+    scanned floor, without the isolated outlier points around it; then closed to bridge sampling gaps."""
+    occupied = (image > 0).astype(np.float32)
+    sigma = max(0.5 * config.footprint_closing_m / mpp, 0.7)
+    footprint = cv2.GaussianBlur(occupied, (0, 0), sigma) > config.footprint_fill
+    closed = cv2.morphologyEx(footprint.astype(np.uint8), cv2.MORPH_CLOSE, _disk(config.footprint_closing_m / mpp))
+    return closed.astype(bool)
+
+
+def vertical_extent(points: np.ndarray, transform: PixelTransform, floor_z: float, bin_m: float = 0.1) -> np.ndarray:
+    """(H, W) int: per pixel, the number of distinct ``bin_m`` height bins holding points (N, 3) metres.
+
+    The Structured3D density recipe counts distinct (x, y, z-bin) cells for the same reason: a wall
+    fills a whole column of heights, a floor, a table top or a stray point only one or two.
+    """
+    h, w = transform.height, transform.width
+    uv = np.rint(transform.to_pixels(points[:, :2])).astype(np.int64)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    z = np.floor((points[inside, 2] - floor_z) / bin_m).astype(np.int64)
+    z -= z.min(initial=0)
+    keys = (uv[inside, 1] * w + uv[inside, 0]) * (int(z.max(initial=0)) + 1) + z
+    cells = np.unique(keys) // (int(z.max(initial=0)) + 1)
+    return np.bincount(cells, minlength=h * w).reshape(h, w)
+
+
 def compute_evidence(
     image: np.ndarray,
     metres_per_pixel: float,
     known_free: np.ndarray | None = None,
     config: EvidenceConfig = EvidenceConfig(),
+    wall_extent: np.ndarray | None = None,
 ) -> Evidence:
-    """Evidence from a density map ``image`` (H, W) >= 0 (walls dense); ``known_free`` (H, W) bool
-    marks pixels known to be free (occupancy maps), else free space is inferred from the density."""
+    """Evidence from a density map ``image`` (H, W) >= 0 (walls dense).
+
+    ``known_free`` (H, W) bool marks pixels known to be free (occupancy maps); ``wall_extent`` (H, W)
+    ``wall_extent`` (H, W) is the vertical extent of the points between floor and ceiling (point clouds),
+    in ``height_bin_m`` bins (``vertical_extent``): walls are then the pixels spanning at least
+    ``wall_min_extent_m``, which a scanner's dense floor near its station cannot fake, and the scanned
+    footprint comes from ``image``. Otherwise walls are the dense pixels of ``image`` (Otsu).
+    """
     image = np.nan_to_num(np.asarray(image, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
     image = np.clip(image, 0.0, None)
     mpp = float(metres_per_pixel)
@@ -95,18 +140,22 @@ def compute_evidence(
         wall = (image > 0) & ~free
         level = float(np.quantile(image[wall], config.wall_quantile)) if wall.any() else 1.0
         footprint = free | wall
+    elif wall_extent is not None:
+        extent = np.asarray(wall_extent, dtype=np.float64)
+        wall = extent * config.height_bin_m >= config.wall_min_extent_m
+        footprint = scanned_footprint(image, mpp, config) | enclosed_by(wall, config.enclosure_closing_m / mpp)
+        free = footprint & ~wall
+        full = max(float(np.quantile(extent[wall], config.wall_quantile)) if wall.any() else 1.0, 1.0)
+        image = np.minimum(extent / full, 1.0)
+        level = 1.0
     else:
         nonzero = image[image > 0]
         level = float(np.quantile(nonzero, config.wall_quantile)) if nonzero.size else 1.0
         scaled = image / max(level, 1e-12)
         wall = scaled >= wall_threshold(np.clip(scaled, 0, 1))
-        scanned = image > 0
-        closed = cv2.morphologyEx(scanned.astype(np.uint8), cv2.MORPH_CLOSE, _disk(config.footprint_closing_m / mpp))
-        footprint = closed.astype(bool)
+        footprint = scanned_footprint(image, mpp, config)
         # A map with walls but (almost) no floor points: the free space is what the walls enclose.
-        enclosed = ndimage.binary_fill_holes(
-            cv2.morphologyEx(wall.astype(np.uint8), cv2.MORPH_CLOSE, _disk(config.footprint_closing_m / mpp)) > 0
-        )
+        enclosed = enclosed_by(wall, config.footprint_closing_m / mpp)
         if enclosed.sum() > 0 and (footprint & enclosed & ~wall).sum() < 0.3 * (enclosed & ~wall).sum():
             footprint = enclosed | footprint
         free = footprint & ~wall

@@ -80,8 +80,10 @@ class HeightHistogram:
 class Slab:
     """A horizontal surface: a peak of the height histogram.
 
-    ``z``: height of the peak, metres. ``mass``: fraction of all points in the peak. ``above``/``below``: density of points in a band just above/below it, relative to
-    the mean density of the whole histogram. ``kind``: floor (points above, none below),
+    ``z``: height of the peak, metres. ``mass``: fraction of all points in the peak above the
+    local background (the walls that cross its height).
+    ``above``/``below``: density of points in a band just above/below it (other peaks masked),
+    relative to the mean density of the whole histogram. ``kind``: floor (points above, none below),
     ceiling (the opposite) or unknown (points on both sides: a table top, a mezzanine).
     """
 
@@ -125,7 +127,8 @@ def find_slabs(
 ) -> list[Slab]:
     """Horizontal slabs of a z-up cloud, lowest first.
 
-    A peak qualifies when its points (within one full width at half maximum) are at least
+    A peak qualifies when its points above the local background (within one full width at half
+    maximum of the peak) are at least
     ``min_mass`` of all points and ``relative_mass`` of the strongest peak's. Its kind compares
     the point density in bands of ``band_m`` metres just outside the peak, above and below,
     with all peaks masked out (a slab between storeys is thin: the next storey's floor is only
@@ -150,7 +153,8 @@ def find_slabs(
     lo = np.floor(peaks - reach).astype(int)
     hi = np.ceil(peaks + reach).astype(int) + 1
     cumulative = np.concatenate([[0.0], np.cumsum(counts)])
-    masses = (cumulative[hi] - cumulative[lo]) / total
+    base = smooth[peaks] - props["prominences"]  # the local background (walls crossing this height)
+    masses = np.maximum(cumulative[hi] - cumulative[lo] - base * (hi - lo), 0.0) / total
     keep = (masses >= min_mass) & (masses >= relative_mass * masses.max())
     background = counts.copy()
     for k in np.flatnonzero(keep):
@@ -198,7 +202,9 @@ def detect_storeys(
     Floors are floor slabs at least ``min_storey_height`` apart (the strongest wins a clash);
     each storey's ceiling is the strongest ceiling slab between ``min_storey_height`` above its
     floor and the next floor (within ``max_storey_height``), else the highest point there.
-    Without any floor slab the whole cloud is one storey from its lowest to its highest point.
+    Points below the lowest floor slab (at least 5% of all, spanning ``min_storey_height``) form
+    a storey whose floor was not seen. Without any floor slab the whole cloud is one storey from
+    its lowest to its highest point.
     Raises InputError when the heights are empty.
     """
     hist = _as_histogram(heights, bin_m)
@@ -226,9 +232,12 @@ def detect_storeys(
         else:
             top_limit = floors[i + 1].z - 0.1 if i + 1 < len(floors) else z_max
             storeys.append(Storey(i, floor.z, _extreme(hist, floor.z, top_limit, "max"), True, False))
-    if z_min < storeys[0].floor_z - min_storey_height:  # a storey below the lowest floor slab seen
+    below = int(hist.counts[hist.centres() < storeys[0].floor_z - 0.1].sum())
+    if z_min < storeys[0].floor_z - min_storey_height and below >= 0.05 * hist.total:  # an unseen-floor storey
         storeys.insert(0, Storey(0, z_min, _extreme(hist, z_min, storeys[0].floor_z - 0.1, "max"), False, False))
-        storeys = [Storey(i, s.floor_z, s.ceiling_z, s.floor_detected, s.ceiling_detected) for i, s in enumerate(storeys)]
+        storeys = [
+            Storey(i, s.floor_z, s.ceiling_z, s.floor_detected, s.ceiling_detected) for i, s in enumerate(storeys)
+        ]
     return storeys
 
 

@@ -10,8 +10,9 @@ scores a plan by two IoU-like terms in [0, 1]:
 
 - region agreement: the soft IoU between the rooms' occupancy clamp(F, 0, 1) and the interior
   evidence E (free floor, small clutter holes filled). Covering walls or unscanned space, or
-  missing free floor, lowers it; its gradient pushes each edge outward over free floor and stops it
-  at walls (a region-based active contour);
+  missing free floor, lowers it; a covered wall pixel counts ``1 + gamma`` times in the union, so a
+  room drawn across the wall between two rooms pays for it. Its gradient pushes each edge outward
+  over free floor and stops it at walls (a region-based active contour);
 - boundary agreement: the mean blurred wall evidence under the soft room outlines
   tanh(|dF/du| + |dF/dv|), i.e. "edges lie on walls, corners on wall corners". It separates a room
   split in two (the split line crosses free floor) from the true room, and pulls edges onto walls.
@@ -58,25 +59,28 @@ class ClassicalMetric:
 
     evidence: Evidence
     beta: float = 0.5
+    gamma: float = 4.0
     device: torch.device | str = "cpu"
 
     def __post_init__(self) -> None:
-        self._interior = torch.as_tensor(self.evidence.interior, dtype=torch.float32, device=self.device)
-        self._wall = torch.as_tensor(self.evidence.wall_soft, dtype=torch.float32, device=self.device)
+        ev = self.evidence
+        self._interior = torch.as_tensor(ev.interior, dtype=torch.float32, device=self.device)
+        self._wall = torch.as_tensor(ev.wall_soft, dtype=torch.float32, device=self.device)
+        self._blocked = torch.as_tensor(ev.wall & ~ev.interior, dtype=torch.float32, device=self.device)
 
-    def crops(self, window: Window) -> tuple[torch.Tensor, torch.Tensor]:
+    def crops(self, window: Window) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         u0, v0, u1, v1 = window
-        return self._interior[v0:v1, u0:u1], self._wall[v0:v1, u0:u1]
+        return self._interior[v0:v1, u0:u1], self._wall[v0:v1, u0:u1], self._blocked[v0:v1, u0:u1]
 
     def region(self, occupancy: torch.Tensor, window: Window) -> torch.Tensor:
-        interior, _ = self.crops(window)
+        interior, _, blocked = self.crops(window)
         interior = interior.to(occupancy)
         inter = (occupancy * interior).sum()
-        union = interior.sum() + (occupancy * (1.0 - interior)).sum()
+        union = interior.sum() + (occupancy * (1.0 - interior + self.gamma * blocked.to(occupancy))).sum()
         return inter / union.clamp(min=1.0)
 
     def boundary(self, edges: torch.Tensor, window: Window) -> torch.Tensor:
-        _, wall = self.crops(window)
+        _, wall, _ = self.crops(window)
         return (edges * wall.to(edges)).sum() / edges.sum().clamp(min=1e-6)
 
     def __call__(self, density: torch.Tensor, index_image: torch.Tensor, window: Window) -> torch.Tensor:

@@ -159,8 +159,7 @@ class FloorplanObjective:
     def glob_loss(self, plan: RenderedPlan) -> torch.Tensor:
         """L_glob = TV(F_1(P)) / sum_i TV(R(P_i)): 1 for rooms apart, lower for rooms in contact."""
         alone = sum(
-            total_variation(torch.nn.functional.pad(crops, (1, 1, 1, 1)))
-            for _, crops, _, _ in plan.masks.blocks
+            total_variation(torch.nn.functional.pad(crops, (1, 1, 1, 1))) for _, crops, _, _ in plan.masks.blocks
         )
         return total_variation(plan.coverage) / alone.clamp(min=1.0)
 

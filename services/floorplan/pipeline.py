@@ -34,8 +34,9 @@ from services.engine.mcts import SearchConfig, SearchResult, mcts
 from services.errors import Cancelled, InputError
 from services.floorplan.classical import classical_rooms
 from services.floorplan.density import DensityMap, density_map, points_bounds
-from services.floorplan.evidence import Evidence, compute_evidence
+from services.floorplan.evidence import Evidence, compute_evidence, vertical_extent
 from services.floorplan.game import SubGame, objective_for, split_games
+from services.floorplan.levels import floor_and_ceiling, storey_mask
 from services.floorplan.metric import ClassicalMetric, SceneMetric
 from services.floorplan.plan import FloorPlan, Room
 from services.floorplan.postprocess import postprocess
@@ -78,7 +79,7 @@ class FloorplanOptions:
     refine_steps: int = 2
     learning_rate: float = 0.25
     final_refine_steps: int = 30
-    min_group_iterations: int = 30
+    min_group_iterations: int = 8
     segmenter: Segmenter | None = None
     metric: SceneMetric | None = None
     device: str | None = None
@@ -138,7 +139,9 @@ def to_z_up(points: np.ndarray, up_axis: str | None) -> np.ndarray:
     return np.stack(frames[up_axis], axis=1)
 
 
-def _points_density(points: np.ndarray, options: FloorplanOptions) -> DensityMap:
+def _points_density(points: np.ndarray, options: FloorplanOptions) -> tuple[DensityMap, np.ndarray | None]:
+    """The density map of the main storey (all its points, as the paper) and the vertical extent of
+    the points between its floor and ceiling (wall evidence, ``evidence.vertical_extent``)."""
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] < 3 or len(points) == 0:
         raise InputError(f"a point cloud must be a non-empty (N, 3) array, got shape {points.shape}")
@@ -146,27 +149,31 @@ def _points_density(points: np.ndarray, options: FloorplanOptions) -> DensityMap
     xyz = xyz[np.isfinite(xyz).all(axis=1)]
     if len(xyz) < 10:
         raise InputError(f"the point cloud has only {len(xyz)} finite points")
-    xyz = _storey_points(xyz)
+    xyz, inner = _storey_points(xyz)
     if options.resolution_m is not None:
-        return density_map(xyz, resolution_m=options.resolution_m)
-    xmin, ymin, xmax, ymax = points_bounds(xyz)
-    if max(xmax - xmin, ymax - ymin) <= SMALL_SCENE_M:
-        return density_map(xyz, size=PAPER_SIZE)
-    return density_map(xyz, resolution_m=DEFAULT_RESOLUTION_M)
+        dmap = density_map(xyz, resolution_m=options.resolution_m)
+    else:
+        xmin, ymin, xmax, ymax = points_bounds(xyz)
+        if max(xmax - xmin, ymax - ymin) <= SMALL_SCENE_M:
+            dmap = density_map(xyz, size=PAPER_SIZE)
+        else:
+            dmap = density_map(xyz, resolution_m=DEFAULT_RESOLUTION_M)
+    walls = vertical_extent(inner, dmap.transform, float(inner[:, 2].min())) if len(inner) else None
+    return dmap, walls
 
 
-def _storey_points(xyz: np.ndarray) -> np.ndarray:
-    """The points of the main storey (levels.py); all points when no storey structure is found."""
-    try:
-        from services.floorplan.levels import floor_and_ceiling, storey_mask
-    except ImportError:  # pragma: no cover - levels.py is part of the package
-        return xyz
+def _storey_points(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The points of the main storey (levels.py) and those strictly between its floor and ceiling."""
     try:
         storey = floor_and_ceiling(xyz[:, 2])
     except InputError:
-        return xyz
+        return xyz, xyz[:0]
     keep = storey_mask(xyz[:, 2], storey)
-    return xyz[keep] if keep.sum() >= 0.2 * len(xyz) else xyz
+    if keep.sum() < 0.2 * len(xyz):
+        return xyz, xyz[:0]
+    points = xyz[keep]
+    inner = points[storey_mask(points[:, 2], storey, exclude_slabs=True)]
+    return points, inner if len(inner) >= 0.05 * len(points) else inner[:0]
 
 
 def _image_density(image: np.ndarray, options: FloorplanOptions) -> DensityMap:
@@ -176,35 +183,55 @@ def _image_density(image: np.ndarray, options: FloorplanOptions) -> DensityMap:
     if not np.isfinite(image).all():
         raise InputError("the density map has non-finite values")
     top = float(image.max())
-    norm = (image / top if top > 0 else image).astype(np.float32)
+    if top <= 0:
+        raise InputError("the density map is empty (all zero): nothing to reconstruct")
+    norm = (image / top).astype(np.float32)
     mpp = options.resolution_m or DEFAULT_RESOLUTION_M
     h, w = image.shape
     transform = PixelTransform(0.0, (h - 1) * mpp, mpp, w, h)
     return DensityMap(norm, transform, np.zeros((h, w), np.int64), 0, 0)
 
 
-def load_input(source: Path | str | np.ndarray, options: FloorplanOptions) -> tuple[DensityMap, np.ndarray | None]:
-    """The density map of ``source`` and, for occupancy maps, the known-free mask (H, W) bool."""
+@dataclass
+class LoadedInput:
+    """``density``: the map; ``known_free``: free mask of occupancy maps; ``wall_extent``: vertical
+    extent of the points between floor and ceiling (point clouds)."""
+
+    density: DensityMap
+    known_free: np.ndarray | None = None
+    wall_extent: np.ndarray | None = None
+
+
+def load_input(source: Path | str | np.ndarray, options: FloorplanOptions) -> LoadedInput:
+    """Read ``source`` (see module doc) into a density map and its side evidence."""
     if isinstance(source, np.ndarray):
         if source.ndim == 2 and source.shape[1] in (3, 4, 6, 7) and source.shape[0] > 8 * source.shape[1]:
-            return _points_density(source, options), None
+            return LoadedInput(*_points_from(source, options))
         if source.ndim == 2:
-            return _image_density(source, options), None
+            return LoadedInput(_image_density(source, options))
         raise InputError(f"unsupported array input of shape {source.shape}")
     path = Path(source)
     if not path.is_file():
         raise InputError(f"no such file: {path}")
-    from services.io.sniff import detect_input_kind
+    from services.io.sniff import detect_input_kind  # noqa: PLC0415 - io is only needed for files
 
     kind = detect_input_kind(path, options.input_kind)  # type: ignore[arg-type]
     if kind == "pointcloud":
-        from services.io.pointcloud import read_points
+        from services.io.pointcloud import read_points  # noqa: PLC0415
 
-        return _points_density(np.asarray(read_points(path)), options), None
-    from services.io import raster
+        cloud = read_points(path, up_axis=options.up_axis, units=options.units)
+        return LoadedInput(*_points_from(np.asarray(cloud), replace(options, up_axis=None, units="m")))
+    from services.io.raster import read_top_view  # noqa: PLC0415
 
-    top = raster.read_top_view(path, kind=kind, map_yaml=options.map_yaml, resolution_m=options.resolution_m)
-    return top.density_map(), top.free_mask()
+    top = read_top_view(
+        path, kind=kind, map_yaml=options.map_yaml, resolution_m=options.resolution_m or DEFAULT_RESOLUTION_M
+    )
+    return LoadedInput(top.density_map(), top.free_mask())
+
+
+def _points_from(points: np.ndarray, options: FloorplanOptions) -> tuple[DensityMap, None, np.ndarray | None]:
+    dmap, walls = _points_density(points, options)
+    return dmap, None, walls
 
 
 # -- the search ---------------------------------------------------------------------------------
@@ -257,14 +284,17 @@ def run_floorplan(
 
     t = time.perf_counter()
     report(Progress("density", 0.0, "reading input"))
-    dmap, known_free = load_input(source, options)
+    loaded = load_input(source, options)
+    dmap = loaded.density
     transform = dmap.transform
     stage("density", t)
     check()
 
     t = time.perf_counter()
     report(Progress("segments", 0.1, "evidence and room segments"))
-    evidence = compute_evidence(dmap.image, transform.metres_per_pixel, known_free)
+    evidence = compute_evidence(
+        dmap.image, transform.metres_per_pixel, loaded.known_free, wall_extent=loaded.wall_extent
+    )
     if options.method == "classical":
         segments, rooms = classical_rooms(evidence)
         stage("segments", t)

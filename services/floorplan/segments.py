@@ -104,7 +104,7 @@ class ClassicalSegmenter:
     thresholds_m: tuple[float, ...] = (0.35, 0.5, 0.7, 1.0)
     min_area_m2: float = 0.6
     min_marker_m2: float = 0.05
-    max_filled_hole_m2: float = 1.5
+    max_filled_hole_m2: float = 3.0
     merge_overlap: float = 0.05
 
     def partitions(self, evidence: Evidence) -> list[tuple[float, np.ndarray]]:

@@ -12,6 +12,10 @@ Every reader yields chunks; ``iter_points`` streams them after three steps:
    bounded sample read in a first pass (``detect_up_axis``), so the file is read twice: give
    ``up_axis`` to read once.
 
+Georeferenced coordinates (more than 10 km from the origin) are shifted by a round offset
+(``large_coordinate_offset``, reported in ``ScanStats.offset`` and ``PointCloud.offset``) so that
+float32 keeps millimetres.
+
 Limits, all explicit: more than ``max_points`` points (the header count is checked before
 reading), an extent above ``max_extent_m`` on any axis -> LimitExceeded; no points, only
 non-finite points, all points in one plane (less than ``min_height_m`` of height), a file
@@ -23,7 +27,7 @@ from __future__ import annotations
 import logging
 import warnings
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +52,8 @@ DEFAULT_MAX_POINTS = 100_000_000  # Settings.max_points; entry points pass the c
 DEFAULT_MAX_EXTENT_M = 10_000.0
 DEFAULT_MIN_HEIGHT_M = 0.1
 SAMPLE_SIZE = 400_000
+LARGE_COORDINATE_M = 10_000.0
+WALLS_ONLY_PEAK_MASS = 0.03
 
 
 class NonFinitePointsWarning(UserWarning):
@@ -56,16 +62,25 @@ class NonFinitePointsWarning(UserWarning):
 
 @dataclass
 class PointCloud:
-    """A point cloud in memory: ``xyz`` (N, 3) float32 metres z up, ``rgb`` (N, 3) uint8 or None."""
+    """A point cloud in memory: ``xyz`` (N, 3) float32 metres z up, ``rgb`` (N, 3) uint8 or None.
+
+    ``offset`` (3,) metres, z up: subtracted from every point (non-zero only for georeferenced
+    coordinates, see ``large_coordinate_offset``); the file's coordinates are ``xyz + offset``.
+    """
 
     xyz: np.ndarray
     rgb: np.ndarray | None = None
     up_axis: str = "z"
     format: str = ""
     n_nonfinite: int = 0
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def __len__(self) -> int:
         return len(self.xyz)
+
+    def __array__(self, dtype: np.dtype | None = None, copy: bool | None = None) -> np.ndarray:
+        """``np.asarray(cloud)`` is ``cloud.xyz`` (N, 3)."""
+        return self.xyz.astype(dtype) if dtype is not None else self.xyz
 
 
 @dataclass(frozen=True)
@@ -74,7 +89,8 @@ class ScanStats:
 
     ``n_points``: finite points; ``n_nonfinite``: dropped points; ``bounds_min``/``bounds_max``
     (3,) metres; ``up_axis``: the file axis turned to +z; ``up_axis_detected``: whether it was
-    detected (else given); ``sample``: up to ``SAMPLE_SIZE`` evenly strided points (M, 3) float32.
+    detected (else given); ``sample``: up to ``SAMPLE_SIZE`` evenly strided points (M, 3) float32;
+    ``offset`` (3,): subtracted from all points and bounds (see ``large_coordinate_offset``).
     """
 
     format: str
@@ -85,6 +101,7 @@ class ScanStats:
     up_axis: str
     up_axis_detected: bool
     sample: np.ndarray
+    offset: np.ndarray
 
     @property
     def extent(self) -> np.ndarray:
@@ -151,6 +168,7 @@ class _Stream:
             raise LimitExceeded(f"{path}: {source.count:,} points exceed the limit of {max_points:,}")
         self.n_read = 0
         self.n_nonfinite = 0
+        self.offset: np.ndarray | None = None
         self.lo = np.full(3, np.inf)
         self.hi = np.full(3, -np.inf)
 
@@ -168,7 +186,10 @@ class _Stream:
                 rgb = rgb[finite] if rgb is not None else None
             if len(xyz) == 0:
                 continue
-            out = (xyz @ (self.rotation.T * self.scale)).astype(np.float32)
+            metres = xyz @ (self.rotation.T * self.scale)
+            if self.offset is None:
+                self.offset = large_coordinate_offset(metres[0])
+            out = (metres - self.offset).astype(np.float32)
             self.lo = np.minimum(self.lo, out.min(axis=0))
             self.hi = np.maximum(self.hi, out.max(axis=0))
             if (extent := float((self.hi - self.lo).max())) > self.max_extent_m:
@@ -190,6 +211,14 @@ class _Stream:
             warnings.warn(message, NonFinitePointsWarning, stacklevel=4)
 
 
+def large_coordinate_offset(first_point: np.ndarray) -> np.ndarray:
+    """The offset (3,) metres subtracted from every point: on each axis where the first point lies
+    more than ``LARGE_COORDINATE_M`` from the origin (georeferenced scans: UTM eastings and
+    northings), where float32 would lose centimetres, that coordinate rounded to 100 m; else 0."""
+    first_point = np.asarray(first_point, np.float64)
+    return np.where(np.abs(first_point) > LARGE_COORDINATE_M, np.round(first_point / 100.0) * 100.0, 0.0)
+
+
 def _planar_error(path: Path, detail: str) -> InputError:
     return InputError(f"{path}: the points lie in a single plane ({detail}); no floor, ceiling or walls can be found")
 
@@ -209,32 +238,40 @@ def check_not_planar(xyz: np.ndarray, path: Path, min_height_m: float = DEFAULT_
 def detect_up_axis(xyz: np.ndarray, default: str = "z") -> str:
     """The file axis pointing up, from points (M, 3) in metres in the file's frame.
 
-    The up axis is the one whose height histogram puts the most points in its two strongest
-    horizontal slabs (floor and ceiling: they span the whole footprint), per square root of the
-    axis's extent (rooms are lower than they are wide). Within 15% of the best, ``default``
-    wins. The sign puts the floor down: between the lowest and the highest strong slab (floor
+    The up axis is the one whose histogram has the strongest slab (the floor, or the ceiling:
+    each spans the whole footprint, a wall only its length), per square root of the axis's
+    extent (rooms are lower than they are wide); the strongest slab, not the two strongest,
+    so that scans without a ceiling (meshes, phone scans) are not penalised. Within 15% of the best, ``default``
+    wins. A scan of walls alone (no floor or ceiling slab) has no slab across its shortest
+    axis, which is then up. The sign puts the floor down: between the lowest and the highest strong slab (floor
     and ceiling), furniture makes the lower half denser; the sign is negative only when the
-    upper half is clearly denser.
+    upper half is clearly denser. With one slab only (no ceiling scanned) it is the floor.
     """
     xyz = np.asarray(xyz, np.float64)
-    scores = np.zeros(3)
+    scores, peak_mass, extents = np.zeros(3), np.zeros(3), np.zeros(3)
     pairs: list[tuple[float, float] | None] = []
     for a in range(3):
         values = xyz[:, a]
-        extent = float(np.percentile(values, 99.5) - np.percentile(values, 0.5))
+        extents[a] = float(np.percentile(values, 99.5) - np.percentile(values, 0.5))
         slabs = sorted(find_slabs(values, relative_mass=0.0), key=lambda s: -s.mass)
-        scores[a] = sum(s.mass for s in slabs[:2]) / np.sqrt(max(extent, 0.1))
+        peak_mass[a] = sum(s.mass for s in slabs[:2])
+        scores[a] = (slabs[0].mass if slabs else 0.0) / np.sqrt(max(extents[a], 0.1))
         strong = [s.z for s in slabs if s.mass >= 0.3 * slabs[0].mass] if slabs else []
-        pairs.append((min(strong), max(strong)) if len(strong) >= 2 else None)
+        pairs.append((min(strong), max(strong)) if strong else None)
+    lowest = int(np.argmin(extents))
+    if peak_mass[lowest] < WALLS_ONLY_PEAK_MASS:  # walls only: no slab across the shortest axis
+        return "xyz"[lowest]
     best = int(np.argmax(scores))
     default_axis = "xyz".index(default.lstrip("+-"))
     if scores[default_axis] >= scores[best] / 1.15:
         best = default_axis
-    pair = pairs[best]
+    pair, values = pairs[best], xyz[:, best]
     if pair is None:
         return "xyz"[best]
     lo, hi = pair
-    values = xyz[:, best]
+    if hi - lo < 1.0:  # one slab only (a floor without a scanned ceiling): it is nearer the bottom
+        bottom, top = np.percentile(values, [0.5, 99.5])
+        return "-" + "xyz"[best] if top - hi < lo - bottom else "xyz"[best]
     inner = values[(values > lo + 0.15) & (values < hi - 0.15)]
     if inner.size and float(np.mean(inner < (lo + hi) / 2)) < 0.45:
         return "-" + "xyz"[best]
@@ -252,12 +289,14 @@ class _Sampler:
     def add(self, xyz: np.ndarray) -> None:
         start = (-self.seen) % self.stride
         self.seen += len(xyz)
-        part = xyz[start :: self.stride]
+        part = xyz[start :: self.stride].copy()  # a copy: a view would keep the whole chunk alive
         self.parts.append(part)
         self.size += len(part)
         if self.size > self.cap:
-            whole = np.concatenate(self.parts)[::2]
-            self.parts, self.size, self.stride = [whole], len(whole), self.stride * 2
+            whole = np.concatenate(self.parts)
+            while len(whole) > self.cap:
+                whole, self.stride = whole[::2].copy(), self.stride * 2
+            self.parts, self.size = [whole], len(whole)
 
     def array(self) -> np.ndarray:
         return np.concatenate(self.parts) if self.parts else np.zeros((0, 3), np.float32)
@@ -277,6 +316,8 @@ def scan_stats(
 ) -> ScanStats:
     """One pass over a file: counts, bounds (metres, z up), up axis (detected when None), a sample."""
     path = Path(path)
+    if up_axis is not None:
+        up_axis_rotation(up_axis)  # reject a bad option before reading the file
     source = open_source(path, format=format, fields=fields)
     stream = _Stream(
         source, path, scale=_scale(units), rotation=np.eye(3), max_points=max_points, max_extent_m=max_extent_m
@@ -299,6 +340,7 @@ def scan_stats(
         up_axis=axis.lstrip("+"),
         up_axis_detected=detected,
         sample=(sample.astype(np.float64) @ rotation.T).astype(np.float32),
+        offset=(stream.offset if stream.offset is not None else np.zeros(3)) @ rotation.T,
     )
 
 
@@ -366,6 +408,8 @@ def read_points(
 ) -> PointCloud:
     """Read a whole (small) point cloud into memory, metres, z up (detected when ``up_axis`` is None)."""
     path = Path(path)
+    if up_axis is not None:
+        up_axis_rotation(up_axis)
     source = open_source(path, format=format, fields=fields)
     stream = _Stream(
         source, path, scale=_scale(units), rotation=np.eye(3), max_points=max_points, max_extent_m=max_extent_m
@@ -377,6 +421,14 @@ def read_points(
     xyz = np.concatenate(parts)
     check_not_planar(xyz, path, min_height_m)
     axis = (up_axis or detect_up_axis(xyz[:: max(1, len(xyz) // SAMPLE_SIZE)], source.default_up or "z")).lstrip("+")
-    xyz = (xyz.astype(np.float64) @ up_axis_rotation(axis).T).astype(np.float32)
+    rotation = up_axis_rotation(axis)
+    xyz = (xyz.astype(np.float64) @ rotation.T).astype(np.float32)
     rgb = np.concatenate(colours) if colours and all(c is not None for c in colours) else None
-    return PointCloud(xyz=xyz, rgb=rgb, up_axis=axis, format=source.format, n_nonfinite=stream.n_nonfinite)
+    offset = (stream.offset if stream.offset is not None else np.zeros(3)) @ rotation.T
+    return PointCloud(xyz, rgb, up_axis=axis, format=source.format, n_nonfinite=stream.n_nonfinite, offset=offset)
+
+
+def scan_bounds(path: str | Path, **options: object) -> tuple[np.ndarray, np.ndarray]:
+    """(min (3,), max (3,)) metres, z up, relative to ``scan_stats(...).offset``; options as ``scan_stats``."""
+    stats = scan_stats(path, **options)  # type: ignore[arg-type]
+    return stats.bounds_min, stats.bounds_max

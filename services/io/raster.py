@@ -25,7 +25,7 @@ import logging
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import cv2
 import numpy as np
@@ -35,6 +35,9 @@ from PIL import Image, UnidentifiedImageError
 from services.errors import InputError, LimitExceeded
 from services.floorplan.transform import PixelTransform
 from services.io.sniff import IMAGE_FORMATS, sniff_format
+
+if TYPE_CHECKING:
+    from services.floorplan.density import DensityMap
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +63,16 @@ class TopViewMap:
     @property
     def shape(self) -> tuple[int, int]:
         return self.density.shape  # type: ignore[return-value]
+
+    def density_map(self) -> DensityMap:
+        """The map as the pipeline's ``DensityMap`` (no point counts: the input was an image)."""
+        from services.floorplan.density import DensityMap  # noqa: PLC0415 - floorplan imports io lazily too
+
+        return DensityMap(self.density, self.transform, np.zeros(self.shape, np.int64), 0, 0)
+
+    def free_mask(self) -> np.ndarray | None:
+        """Known free space (occupancy maps), else None."""
+        return self.free
 
 
 @dataclass(frozen=True)
@@ -285,9 +298,7 @@ def write_density_png(path: str | Path, density: np.ndarray, bits: Literal[8, 16
         raise InputError(f"{path}: cannot write PNG")
 
 
-def write_ros_map(
-    image_path: str | Path, occupied: np.ndarray, free: np.ndarray, transform: PixelTransform
-) -> Path:
+def write_ros_map(image_path: str | Path, occupied: np.ndarray, free: np.ndarray, transform: PixelTransform) -> Path:
     """Write an occupancy map as a ROS trinary PGM/PNG (0 occupied, 254 free, 205 unknown) plus its YAML."""
     image_path = Path(image_path)
     grey = np.full(occupied.shape, 205, np.uint8)

@@ -34,11 +34,11 @@ def _text_kind(head: bytes) -> str | None:
     if b"\x00" in head:
         return None
     try:
-        text = head.decode("utf-8")
+        text = head.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         if exc.start < len(head) - 4:  # a multibyte character cut at the end of the head is fine
             return None
-        text = head[: exc.start].decode("utf-8")
+        text = head[: exc.start].decode("utf-8-sig")
     lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
     if not lines:
         return None

@@ -37,6 +37,8 @@ class _Attempt:
 
     def __init__(self, store: JobStore, claim: Claim, settings: Settings) -> None:
         self.store, self.job_id, self.lease = store, claim.job.id, claim.lease
+        self.settings = settings
+        self.progress_events = bool(claim.job.callback_url) and "job.progress" in (claim.job.callback_events or [])
         self.interval = settings.progress_interval_s
         self._last_write = 0.0
         self._last_stage = ""
@@ -56,12 +58,17 @@ class _Attempt:
 
     def progress(self, stage: str, fraction: float, message: str) -> None:
         now = time.monotonic()
-        if stage == self._last_stage and now - self._last_write < self.interval:
+        new_stage = stage != self._last_stage
+        if not new_stage and now - self._last_write < self.interval:
             return
         self._last_write, self._last_stage = now, stage
         percent = int(max(0.0, min(1.0, float(fraction))) * 99)  # 100 only once the result is stored
         if not self.store.report_progress(self.job_id, self.lease, stage, percent, message):
             self._stop = True
+        elif new_stage and self.progress_events:  # job.progress: one event per stage, delivered by the sweeper
+            job = self.store.get_job(self.job_id)
+            if job is not None:
+                webhooks.enqueue_event(self.store, self.settings, job, "job.progress")
 
     def cancelled(self) -> bool:
         now = time.monotonic()

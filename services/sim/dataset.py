@@ -21,15 +21,20 @@ from services.sim.scene import generate_scene, scene_paths
 MAX_SCENES = 100_000
 
 
-def write_scene(preset: str, seed: int, index: int, out_dir: Path, density: bool = False) -> dict:
-    """Generate scene ``index`` and write its files (each written whole, then renamed); its stats."""
+def write_scene(
+    preset: str, seed: int, index: int, out_dir: Path, density: bool = False, z_bin_m: float | None = None
+) -> dict:
+    """Generate scene ``index`` and write its files (each written whole, then renamed); its stats.
+
+    ``density``: also the 256 x 256 density map in the evaluation frame (``z_bin_m``: height-bin counting).
+    """
     start = time.perf_counter()
     scene = generate_scene(preset, seed, index)
     paths = scene_paths(out_dir, index)
     _atomic(paths["ply"], lambda tmp: write_ply(tmp, scene.points, scene.colors))
     _atomic(paths["geojson"], lambda tmp: write_plan(scene.plan, tmp))
     if density:
-        image = density_map(scene.points, transform=scene.eval_transform).image
+        image = density_map(scene.points, transform=scene.eval_transform, z_bin_m=z_bin_m).image
         _atomic(paths["density"], lambda tmp: np.save(tmp, image))
     stats = scene.stats()
     stats["seconds"] = round(time.perf_counter() - start, 3)
@@ -44,6 +49,7 @@ def write_dataset(
     out_dir: str | Path,
     *,
     density: bool = False,
+    z_bin_m: float | None = None,
     workers: int = 1,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
@@ -62,12 +68,12 @@ def write_dataset(
     scenes: list[dict] = [{}] * count
     if workers == 1:
         for index in range(count):
-            scenes[index] = write_scene(preset, seed, index, out, density)
+            scenes[index] = write_scene(preset, seed, index, out, density, z_bin_m)
             if progress:
                 progress(index + 1, count)
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(write_scene, preset, seed, i, out, density): i for i in range(count)}
+            futures = {pool.submit(write_scene, preset, seed, i, out, density, z_bin_m): i for i in range(count)}
             for done, future in enumerate(futures, start=1):
                 scenes[futures[future]] = future.result()
                 if progress:
@@ -77,6 +83,7 @@ def write_dataset(
         "description": get_preset(preset).description,
         "seed": int(seed),
         "count": int(count),
+        "density": {"written": density, "size": 256, "z_bin_m": z_bin_m} if density else None,
         "seconds": round(time.perf_counter() - start, 2),
         "summary": summarise(scenes),
         "scenes": scenes,

@@ -416,29 +416,32 @@ def add_openings(storey: Storey, spec: PlanSpec, rng: np.random.Generator) -> No
 
 
 def _shared_wall(a: Polygon, b: Polygon):
-    """The longest edge run of ``a`` facing ``b`` across a wall: (start, end, normal, strip) or None."""
-    coords = np.asarray(a.exterior.coords)
+    """The longest edge run of either room facing the other across a wall (any ring, holes too):
+    (start, end, outward normal, wall strip, thickness) or None."""
     best = None
-    for p, q in zip(coords[:-1], coords[1:], strict=True):
-        length = float(np.hypot(*(q - p)))
-        if length < 1.0:
-            continue
-        samples = p + np.linspace(0.02, 0.98, 25)[:, None] * (q - p)
-        close = shapely.distance(shapely.points(samples), b) <= MAX_GAP_M
-        if close.sum() < 3:
-            continue
-        idx = np.flatnonzero(close)
-        start, end = samples[idx[0]], samples[idx[-1]]
-        run = float(np.hypot(*(end - start)))
-        if best is None or run > best[0]:
-            best = (run, start, end)
+    for this, other in ((a, b), (b, a)):
+        for ring in (this.exterior, *this.interiors):
+            coords = np.asarray(ring.coords)
+            for p, q in zip(coords[:-1], coords[1:], strict=True):
+                length = float(np.hypot(*(q - p)))
+                if length < 1.0:
+                    continue
+                samples = p + np.linspace(0.02, 0.98, 25)[:, None] * (q - p)
+                close = shapely.distance(shapely.points(samples), other) <= MAX_GAP_M
+                if close.sum() < 3:
+                    continue
+                idx = np.flatnonzero(close)
+                start, end = samples[idx[0]], samples[idx[-1]]
+                run = float(np.hypot(*(end - start)))
+                if best is None or run > best[0]:
+                    best = (run, start, end, other)
     if best is None or best[0] < 0.9:
         return None
-    _, start, end = best
+    _, start, end, other = best
     u = (end - start) / np.hypot(*(end - start))
-    normal = np.array([u[1], -u[0]])  # outward of a counter-clockwise ring
+    normal = np.array([u[1], -u[0]])  # outward: rooms lie left of their rings (exterior ccw, holes cw)
     mid = (start + end) / 2
-    thickness = float(b.distance(Point(mid)))
+    thickness = float(other.distance(Point(mid)))
     thickness = min(max(thickness, 0.02), MAX_GAP_M)
     strip = Polygon(
         [

@@ -11,7 +11,7 @@ outliers and unscanned wall patches are added on request.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
@@ -41,6 +41,26 @@ class ScanSpec:
     outliers: float = 0.002  # fraction of points
     dropout_patches: float = 0.0  # unscanned wall patches per room
     return_rate: float = 1.0  # fraction of rays returning a point (dark or specular surfaces)
+    vary: float = 0.0  # per-scene log-uniform spread of clutter, noise, misregistration and outliers
+
+
+def varied(spec: ScanSpec, rng: np.random.Generator) -> ScanSpec:
+    """``spec`` with clutter, noise, misregistration and outliers each scaled by exp(U(-vary, vary))."""
+    if spec.vary <= 0:
+        return spec
+
+    def factor() -> float:
+        return float(np.exp(rng.uniform(-spec.vary, spec.vary)))
+
+    noise, mis = factor(), factor()
+    return replace(
+        spec,
+        furniture_per_room=spec.furniture_per_room * factor(),
+        range_noise_m=(spec.range_noise_m[0] * noise, spec.range_noise_m[1] * noise),
+        misregistration=(spec.misregistration[0] * mis, spec.misregistration[1] * mis),
+        outliers=spec.outliers * factor(),
+        elevation_deg=float(np.clip(spec.elevation_deg + rng.uniform(-12.0, 8.0), 45.0, 85.0)),
+    )
 
 
 @dataclass
@@ -56,6 +76,7 @@ class Obstacles:
 
 def scan_building(building: Building, spec: ScanSpec, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Points (N, 3) float32 metres (z up from the lowest floor) and colours (N, 3) uint8 of ``building``."""
+    spec = varied(spec, rng)
     xyz, rgb = [], []
     for storey in building.storeys:
         points, colours = scan_storey(storey, spec, rng)

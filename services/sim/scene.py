@@ -14,7 +14,7 @@ from services.floorplan.plan import FloorPlan
 from services.floorplan.transform import PixelTransform
 from services.sim.plans import Building, building_from_rooms, generate_building
 from services.sim.presets import Preset, get_preset
-from services.sim.scan import scan_building
+from services.sim.scan import ScanSpec, scan_building
 from services.sim.sources import real_data_folder, structured3d_building
 
 EVAL_SIZE = 256  # the paper's density-map frame
@@ -92,11 +92,15 @@ def scan_plan(
     return scan_building(plan, preset.scan, rng)
 
 
-def generate_scene(preset: str, seed: int, index: int) -> SimScene:
-    """Scene ``index`` of ``preset`` under ``seed``: deterministic, whatever the dataset size."""
+def generate_scene(preset: str, seed: int, index: int, *, scan: ScanSpec | None = None) -> SimScene:
+    """Scene ``index`` of ``preset`` under ``seed``: deterministic, whatever the dataset size.
+
+    ``scan`` overrides the preset's scanner (e.g. fewer points for fast training data); the plan
+    stays the same.
+    """
     spec = get_preset(preset)
     building = simulate_building(spec, scene_rng(preset, seed, index, 0), index=index)
-    points, colors = scan_building(building, spec.scan, scene_rng(preset, seed, index, 1))
+    points, colors = scan_building(building, scan or spec.scan, scene_rng(preset, seed, index, 1))
     transform = density_map(points, size=EVAL_SIZE).transform
     plan = building.floorplan()
     plan.metadata.update(

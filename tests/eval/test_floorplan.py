@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
-from services.errors import InputError
+from services.errors import InputError, LimitExceeded
 from services.eval.angles import corner_angles
 from services.eval.floorplan import (
     ROOMFORMER_FILTER,
@@ -204,3 +204,12 @@ def test_any_grid_plan_scores_one_against_itself_in_any_order(widths, heights, r
     score = evaluate_scene(shuffled, rooms)
     assert score.room_precision == score.room_recall == 1.0
     assert score.corner_hits == score.angle_hits == score.gt_vertices == 4 * len(rooms)
+
+
+def test_limits_are_explicit() -> None:
+    with pytest.raises(LimitExceeded, match="frame exceeds"):
+        evaluate_scene(PLAN, PLAN, size=(100_000, 100_000))
+    with pytest.raises(LimitExceeded, match="rooms in one scene"):
+        evaluate_scene([box(0, 0, 5, 5)] * 2_001, PLAN)
+    with pytest.raises(InputError, match="at least 1 x 1"):
+        evaluate_scene(PLAN, PLAN, size=(0, 256))

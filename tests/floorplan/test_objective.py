@@ -55,9 +55,7 @@ def _scene():
     image = draw_map((64, 72), [rect(10, 10, 60, 50)])
     evidence = compute_evidence(image, 0.05)
     mask = evidence.interior.copy()
-    objective = FloorplanObjective(
-        torch.tensor(evidence.density), ClassicalMetric(evidence), {0: mask}, (0, 0, 72, 64)
-    )
+    objective = FloorplanObjective(torch.tensor(evidence.density), ClassicalMetric(evidence), {0: mask}, (0, 0, 72, 64))
     return evidence, objective
 
 

@@ -38,7 +38,8 @@ def test_l_shaped_segment_gives_six_vertex_proposal_and_dedups_levels():
 def test_noisy_segment_gives_several_levels():
     rng = np.random.default_rng(0)
     outline = np.array([[10, 10], [90, 10], [90, 60], [50, 60], [50, 90], [10, 90]], float)
-    dense = np.concatenate([np.linspace(a, b, 30, endpoint=False) for a, b in zip(outline, np.roll(outline, -1, 0))])
+    ends = np.roll(outline, -1, 0)
+    dense = np.concatenate([np.linspace(a, b, 30, endpoint=False) for a, b in zip(outline, ends, strict=True)])
     dense += rng.normal(0, 1.2, dense.shape)
     seg = Segment(_mask((100, 100), dense))
     props = segment_proposals(seg, 3)

@@ -13,7 +13,7 @@ from plyfile import PlyData, PlyElement
 
 from services.io.formats.lzf import lzf_decompress
 from services.io.ply import write_ply
-from services.io.pointcloud import iter_points, read_points, scan_stats
+from services.io.pointcloud import iter_points, read_points, scan_bounds, scan_stats
 from services.io.sniff import sniff_format
 from tests.io.helpers import box_room, lzf_compress, write_pcd
 
@@ -154,3 +154,38 @@ def test_scan_stats_bounds_and_counts(tmp_path: Path, cloud: tuple[np.ndarray, n
     assert stats.up_axis == "z" and stats.up_axis_detected
     np.testing.assert_allclose(stats.bounds_min, xyz.min(axis=0), atol=1e-6)
     np.testing.assert_allclose(stats.bounds_max, xyz.max(axis=0), atol=1e-6)
+
+
+def test_georeferenced_las_keeps_millimetres(tmp_path: Path, cloud: tuple[np.ndarray, np.ndarray]) -> None:
+    xyz, rgb = cloud
+    utm = xyz.astype(np.float64) + [512_345.678, 5_412_345.678, 312.5]  # float32 would keep only 0.5 m here
+    _las(tmp_path / "utm.las", utm, rgb)
+    pc = read_points(tmp_path / "utm.las", up_axis="z")
+    np.testing.assert_allclose(pc.offset, [512_300.0, 5_412_300.0, 0.0])
+    np.testing.assert_allclose(pc.xyz.astype(np.float64) + pc.offset, utm, atol=2e-4)
+    stats = scan_stats(tmp_path / "utm.las", up_axis="z")
+    np.testing.assert_allclose(stats.offset, pc.offset)
+    np.testing.assert_allclose(stats.bounds_min + stats.offset, utm.min(axis=0), atol=2e-4)
+    streamed = np.concatenate(list(iter_points(tmp_path / "utm.las", up_axis="z", chunk_size=999)))
+    np.testing.assert_array_equal(streamed, pc.xyz)
+
+
+def test_ascii_ply_mesh_streams_only_its_vertices(tmp_path: Path, cloud: tuple[np.ndarray, np.ndarray]) -> None:
+    xyz, _ = cloud
+    vertex = np.empty(len(xyz), dtype=[("x", "f8"), ("y", "f8"), ("z", "f8")])
+    vertex["x"], vertex["y"], vertex["z"] = xyz.T
+    faces = np.empty(2, dtype=[("vertex_indices", "i4", (3,))])
+    faces["vertex_indices"] = [[0, 1, 2], [2, 3, 4]]
+    elements = [PlyElement.describe(vertex, "vertex"), PlyElement.describe(faces, "face")]
+    PlyData(elements, text=True, comments=["exported by a phone"]).write(str(tmp_path / "mesh.ply"))
+    chunks = list(iter_points(tmp_path / "mesh.ply", up_axis="z", chunk_size=300))
+    np.testing.assert_allclose(np.concatenate(chunks), xyz, atol=1e-6)
+
+
+def test_scan_bounds(tmp_path: Path, cloud: tuple[np.ndarray, np.ndarray]) -> None:
+    xyz, _ = cloud
+    x, y, z = xyz.T
+    np.save(tmp_path / "yup.npy", np.column_stack([x, z, -y]))  # stored y up
+    lo, hi = scan_bounds(tmp_path / "yup.npy")
+    np.testing.assert_allclose(lo, xyz.min(axis=0), atol=1e-6)
+    np.testing.assert_allclose(hi, xyz.max(axis=0), atol=1e-6)

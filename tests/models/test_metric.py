@@ -86,3 +86,17 @@ def test_shipped_network_loads_and_is_fast_enough_to_call():
     network = load_metric_network("cpu")
     out = network(torch.zeros(1, 1, 256, 256), torch.zeros(1, 1, 256, 256))
     assert out.shape == (1,)
+
+
+def test_ground_truth_plan_outranks_its_perturbations_on_fresh_scenes():
+    from models.scenes import simulated_scenes
+    from models.train_metric import predict, ranking_set
+
+    network = load_metric_network("cpu")
+    groups = ranking_set(simulated_scenes("s3d-like", 3, seed=9_100_000), 12, seed=3)
+    wins = total = 0
+    for truth, others in groups:
+        scores = predict(network, [truth, *others])
+        wins += int((scores[0] > scores[1:]).sum())
+        total += len(others)
+    assert total >= 20 and wins / total >= 0.9

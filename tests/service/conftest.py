@@ -45,15 +45,17 @@ FAST = {
 }
 
 
-def box_room_points(width: float = 4.0, depth: float = 3.0, height: float = 2.5, n: int = 4000, seed: int = 0):
-    """(N, 3) points of one box room: four walls and the floor, metres, z up."""
+def box_room_points(width: float = 4.0, depth: float = 3.0, height: float = 2.5, n: int = 6000, seed: int = 0):
+    """(2N, 3) points of one box room: four walls (N), floor and ceiling (N/2 each), metres, z up."""
     rng = np.random.default_rng(seed)
     side = rng.integers(0, 4, n)
     t, z = rng.uniform(0, 1, n), rng.uniform(0, height, n)
     x = np.where(side < 2, t * width, np.where(side == 2, 0.0, width))
     y = np.where(side == 0, 0.0, np.where(side == 1, depth, t * depth))
-    floor = np.c_[rng.uniform(0, width, n // 2), rng.uniform(0, depth, n // 2), np.zeros(n // 2)]
-    return np.vstack([np.c_[x, y, z], floor])
+    flat = [
+        np.c_[rng.uniform(0, width, n // 2), rng.uniform(0, depth, n // 2), np.full(n // 2, h)] for h in (0, height)
+    ]
+    return np.vstack([np.c_[x, y, z], *flat])
 
 
 @pytest.fixture
@@ -210,11 +212,9 @@ class Workers:
     def stop_all(self) -> None:
         for process in self.processes:
             if process.poll() is None:
-                self.kill(process, signal.SIGTERM)
-            try:
+                self.kill(process, signal.SIGKILL)
+            with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(process.pid, signal.SIGKILL)  # pool children that outlived their parent
-            except (ProcessLookupError, PermissionError):
-                pass
 
 
 @pytest.fixture

@@ -11,6 +11,7 @@ import io
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from plyfile import PlyData
@@ -22,6 +23,7 @@ from services.io.geojson import plan_to_geojson
 from services.jobs.registry import RunContext, RunOutput, register
 
 STEP_S = 0.02
+RUNS_LOG = "standin-runs.log"
 
 
 def run_standin(ctx: RunContext) -> RunOutput:
@@ -42,7 +44,15 @@ def run_standin(ctx: RunContext) -> RunOutput:
     buffer = io.BytesIO()
     Image.new("L", (8, 8), 128).save(buffer, format="PNG")
     (ctx.out_dir / "preview.png").write_bytes(buffer.getvalue())
+    with (ctx.out_dir.parents[2] / RUNS_LOG).open("a") as log:  # <storage>/jobs/<id>/attempt-n
+        log.write(f"{ctx.out_dir.parent.name}\n")
     return RunOutput("plan.geojson", "application/geo+json", {"preview.png": "image/png"}, {"search": 0.0})
+
+
+def completed_runs(storage_dir: Path) -> list[str]:
+    """Job ids of every stand-in run that completed, one per completion."""
+    path = storage_dir / RUNS_LOG
+    return path.read_text().split() if path.is_file() else []
 
 
 def install() -> None:

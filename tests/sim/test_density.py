@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from services.errors import InputError, LimitExceeded
 from services.floorplan.density import density_map, fit_transform, points_bounds
@@ -108,3 +110,43 @@ def test_z_range_keeps_one_storey() -> None:
 def test_bad_input_is_an_input_error(points, kwargs) -> None:
     with pytest.raises(InputError):
         density_map(points, **kwargs)
+
+
+def test_height_bins_make_walls_bright_whatever_the_floor_density() -> None:
+    rng = np.random.default_rng(0)
+    floor = np.column_stack([rng.uniform(0, 0.04, 5000), rng.uniform(0, 0.04, 5000), np.zeros(5000)])
+    wall = np.column_stack([np.full(300, 2.0), np.full(300, 2.0), np.linspace(0, 2.95, 300)])
+    points = np.vstack([floor, wall, [[4.0, 4.0, 0.0]]])
+    t = fit_transform((0, 0, 4, 4), size=64)
+    by_points = density_map(points, transform=t, percentile=None)
+    by_height = density_map(points, transform=t, percentile=None, z_bin_m=0.1)
+    floor_px, wall_px = (t.to_pixels(np.array([p]))[0].round().astype(int)[::-1] for p in ([0.02, 0.02], [2.0, 2.0]))
+    assert by_points.counts[tuple(floor_px)] > by_points.counts[tuple(wall_px)]
+    assert by_height.counts[tuple(wall_px)] == 30 and by_height.counts[tuple(floor_px)] == 1
+    assert by_height.image[tuple(wall_px)] == 1.0 and by_height.points == len(points)
+    chunked = density_map(np.array_split(points, 3), transform=t, z_bin_m=0.1)
+    assert np.array_equal(chunked.counts, by_height.counts)
+
+
+def test_height_bins_have_a_memory_limit() -> None:
+    points = np.array([[0.0, 0.0, 0.0], [100.0, 100.0, 500.0]])
+    with pytest.raises(LimitExceeded, match="height bins"):
+        density_map(points, resolution_m=0.05, z_bin_m=0.01)
+    with pytest.raises(InputError, match="z_range"):
+        density_map(iter([points]), transform=fit_transform((0, 0, 1, 1), size=8), z_bin_m=0.1)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(1, 400),
+    cuts=st.lists(st.integers(0, 400), max_size=5),
+    size=st.integers(2, 64),
+    seed=st.integers(0, 2**16),
+)
+def test_any_chunking_gives_the_same_map(n: int, cuts: list[int], size: int, seed: int) -> None:
+    points = np.random.default_rng(seed).normal(0, 5, (n, 2))
+    pieces = np.split(points, sorted(c for c in cuts if c <= n))
+    one = density_map(points, size=size)
+    many = density_map(pieces, size=size)
+    assert one.transform == many.transform and np.array_equal(one.counts, many.counts)
+    assert one.counts.sum() == n and one.dropped == 0  # the fitted frame shows every point

@@ -88,7 +88,9 @@ def open_npz(path: Path, fields: Sequence[str] | None = None) -> RawSource:
         raise InputError(f"{path}: malformed or truncated NPZ: {exc}") from exc
     _check_table(table, path)
     if colours is not None and colours.shape != (len(table), 3):
-        raise InputError(f"{path}: NPZ colours {colour_key!r} of shape {colours.shape} do not match {len(table)} points")
+        raise InputError(
+            f"{path}: NPZ colours {colour_key!r} of shape {colours.shape} do not match {len(table)} points"
+        )
 
     def chunks(size: int) -> Iterator[RawChunk]:
         if table.dtype.names is not None:

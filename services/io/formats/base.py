@@ -7,8 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.errors import InputError
-
 #: One chunk as read from a file: xyz (n, 3) float64 in file units and frame, rgb (n, 3) uint8 or None.
 RawChunk = tuple[np.ndarray, np.ndarray | None]
 
@@ -41,12 +39,3 @@ def rgb_to_uint8(values: np.ndarray) -> np.ndarray:
     elif top > 255:
         values = values / 257.0
     return np.clip(np.nan_to_num(values, nan=0.0), 0, 255).astype(np.uint8)
-
-
-def wrap_errors(source: str, path: object) -> Callable[[Exception], InputError]:
-    """A factory of InputErrors naming the file and the reader that failed."""
-
-    def make(exc: Exception) -> InputError:
-        return InputError(f"{path}: cannot read as {source}: {exc}")
-
-    return make

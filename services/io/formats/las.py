@@ -19,8 +19,13 @@ def open_las(path: Path) -> RawSource:
             count = int(header.point_count)
             bounds = (np.asarray(header.mins, np.float64), np.asarray(header.maxs, np.float64))
             compressed = bool(header.are_points_compressed)
+            needed = int(header.offset_to_point_data) + count * int(header.point_format.size)
     except Exception as exc:  # laspy raises LaspyException, ValueError, OSError on bad headers
         raise InputError(f"{path}: malformed LAS/LAZ header: {exc}") from exc
+    if not compressed and path.stat().st_size < needed:
+        raise InputError(
+            f"{path}: truncated LAS: {count} points need {needed} bytes, the file has {path.stat().st_size}"
+        )
 
     def chunks(size: int) -> Iterator[RawChunk]:
         try:

@@ -3,7 +3,8 @@
 The header lists FIELDS with their SIZE (bytes), TYPE (I signed, U unsigned, F float) and
 COUNT (elements); WIDTH x HEIGHT = POINTS. ``binary`` stores points row by row (read by
 memory map, chunk by chunk); ``binary_compressed`` stores two uint32 (compressed and
-uncompressed sizes) then an LZF stream of the fields column by column (decoded whole).
+uncompressed sizes) then an LZF stream of the fields column by column (decoded whole, since
+LZF cannot be entered midway: about 2x the point data in memory, decoded at ~15 MB/s).
 Colour comes from a packed ``rgb``/``rgba`` field (as PCL packs it: 0x00RRGGBB in 4 bytes) or
 separate ``r g b`` fields. VIEWPOINT (the sensor pose) is not applied, as PCL's loader does not.
 """
@@ -34,11 +35,14 @@ class PcdHeader:
     points: int
     data: str
     data_offset: int
+    data_line: int  # 1-based line number of the first data line
 
     def dtype(self) -> np.dtype:
         """Row dtype of the binary layout (one sub-array per field with COUNT > 1)."""
         parts = []
-        for i, (name, size, kind, count) in enumerate(zip(self.fields, self.sizes, self.types, self.counts, strict=True)):
+        for i, (name, size, kind, count) in enumerate(
+            zip(self.fields, self.sizes, self.types, self.counts, strict=True)
+        ):
             unique = name if name not in self.fields[:i] and name != "_" else f"_pad{i}"
             parts.append((unique, np.dtype(f"<{_KINDS[kind]}{size}"), (count,) if count > 1 else ()))
         return np.dtype(parts)
@@ -78,7 +82,7 @@ def read_header(path: Path) -> PcdHeader:
         raise InputError(f"{path}: PCD DATA {data!r} is not ascii, binary or binary_compressed")
     if points < 0:
         raise InputError(f"{path}: PCD header declares a negative point count")
-    return PcdHeader(fields, sizes, types, counts, points, data, offset)
+    return PcdHeader(fields, sizes, types, counts, points, data, offset, head[:offset].count(b"\n") + 1)
 
 
 def _split(records: np.ndarray, header: PcdHeader, path: Path) -> RawChunk:
@@ -96,19 +100,23 @@ def _split(records: np.ndarray, header: PcdHeader, path: Path) -> RawChunk:
     return xyz, rgb
 
 
-def _columns_to_records(raw: bytes, header: PcdHeader) -> np.ndarray:
-    """binary_compressed layout (all of field 1, then all of field 2, ...) -> structured rows."""
+def _column_chunks(raw: bytes, header: PcdHeader, size: int) -> Iterator[np.ndarray]:
+    """binary_compressed layout (all of field 1, then all of field 2, ...) -> structured rows, chunk by chunk."""
     dtype = header.dtype()
-    records = np.empty(header.points, dtype=dtype)
+    columns = {}
     offset = 0
     for name in dtype.names or ():
         field = dtype.fields[name][0]
-        nbytes = field.itemsize * header.points
-        records[name] = np.frombuffer(raw, dtype=field.base, count=nbytes // field.base.itemsize, offset=offset).reshape(
+        count = header.points * (field.itemsize // field.base.itemsize)
+        columns[name] = np.frombuffer(raw, dtype=field.base, count=count, offset=offset).reshape(
             (header.points, *field.shape)
         )
-        offset += nbytes
-    return records
+        offset += field.itemsize * header.points
+    for first in range(0, header.points, size):
+        records = np.empty(min(size, header.points - first), dtype=dtype)
+        for name, column in columns.items():
+            records[name] = column[first : first + len(records)]
+        yield records
 
 
 def open_pcd(path: Path) -> RawSource:
@@ -123,7 +131,7 @@ def open_pcd(path: Path) -> RawSource:
             read = 0
             with open(path, encoding="ascii", errors="strict") as fh:
                 fh.seek(header.data_offset)
-                for table in iter_table(fh, ncols, size, 0, path):
+                for table in iter_table(fh, ncols, size, header.data_line, path):
                     read += len(table)
                     yield _split(_table_to_records(table, dtype, names), header, path)
             if read != header.points:
@@ -152,10 +160,13 @@ def open_pcd(path: Path) -> RawSource:
                 )
             payload = fh.read(compressed_size)
         if len(payload) < compressed_size:
-            raise InputError(f"{path}: truncated PCD: {compressed_size} compressed bytes declared, {len(payload)} found")
-        records = _columns_to_records(lzf_decompress(payload, raw_size), header)
-        for start in range(0, header.points, size):
-            yield _split(records[start : start + size], header, path)
+            raise InputError(
+                f"{path}: truncated PCD: {compressed_size} compressed bytes declared, {len(payload)} found"
+            )
+        raw = lzf_decompress(payload, raw_size)
+        del payload
+        for records in _column_chunks(raw, header, size):
+            yield _split(records, header, path)
 
     return RawSource("pcd", header.points, chunks)
 
@@ -174,6 +185,8 @@ def _table_to_records(table: np.ndarray, dtype: np.dtype, names: list[str]) -> n
             bits = column.astype(np.uint32) if integral else column.astype(np.float32).view(np.uint32)
             records[name] = bits.view(np.float32)
         else:
-            records[name] = values.reshape((len(table), *field.shape)).astype(field.base) if field.shape else values[:, 0]
+            records[name] = (
+                values.reshape((len(table), *field.shape)).astype(field.base) if field.shape else values[:, 0]
+            )
         col += width
     return records

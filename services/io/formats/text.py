@@ -104,7 +104,7 @@ def _is_count(line: str) -> bool:
 
 
 def _open_text(path: Path) -> TextIO:
-    return open(path, encoding="utf-8", errors="strict")  # noqa: SIM115 - closed by the generator
+    return open(path, encoding="utf-8-sig", errors="strict")  # noqa: SIM115 - closed by the generator
 
 
 def _preamble(path: Path) -> tuple[int | None, list[str] | None, int, int]:
@@ -137,9 +137,11 @@ def _preamble(path: Path) -> tuple[int | None, list[str] | None, int, int]:
 def _names(line: str) -> list[str] | None:
     """Column names of a header line like ``x y z r g b`` or ``//X,Y,Z``, else None."""
     tokens = _tokens(line.lstrip("/#% "))
-    if len(tokens) >= 3 and not any(_is_number(t) for t in tokens) and {"x", "y", "z"} <= {
-        _ALIASES.get(t.lower(), t.lower()) for t in tokens
-    }:
+    if (
+        len(tokens) >= 3
+        and not any(_is_number(t) for t in tokens)
+        and {"x", "y", "z"} <= {_ALIASES.get(t.lower(), t.lower()) for t in tokens}
+    ):
         return tokens
     return None
 

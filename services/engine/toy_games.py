@@ -1,8 +1,7 @@
-"""Seeded toy games for the engine tests and benchmark: additive + pairwise scores, brute-forced."""
+"""Seeded toy games for tests and benchmarks: additive + pairwise scores, with a brute-force optimum."""
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -74,22 +73,30 @@ def make_toy_game(seed: int, incompatible_fraction: float = 0.1) -> ToyGame:
 
 
 def brute_force(toy: ToyGame) -> float:
-    """Best score over every legal selection (one proposal or none per level, no incompatible pair)."""
-    starts = np.cumsum([0, *toy.level_sizes[:-1]])
-    choices = [list(range(s, s + m)) + [-1] for s, m in zip(starts, toy.level_sizes, strict=True)]
-    combos = np.array(list(itertools.product(*choices)))  # (C, levels), -1 = empty
-    valid = combos >= 0
-    idx = np.where(valid, combos, 0)
-    total = (toy.unary[idx] * valid).sum(1)
-    bad = np.zeros(len(combos), dtype=bool)
+    """Best score over every legal selection (one proposal or none per level, no incompatible pair).
+
+    Enumerates level by level, dropping partial selections with an incompatible pair early.
+    """
     n = len(toy.unary)
-    incompat = np.zeros((n, n), dtype=bool)
+    incompat = np.zeros((n + 1, n + 1), dtype=bool)  # index n = the empty move
     for p in toy.game.proposals:
         for q in p.incompatible:
             incompat[p.payload, toy.game.by_id[q].payload] = True
-    for a in range(combos.shape[1]):
-        for b in range(a + 1, combos.shape[1]):
-            both = valid[:, a] & valid[:, b]
-            total += toy.pair[idx[:, a], idx[:, b]] * both
-            bad |= incompat[idx[:, a], idx[:, b]] & both
-    return float(total[~bad].max())
+    unary = np.append(toy.unary, 0.0)
+    pair = np.zeros((n + 1, n + 1))
+    pair[:n, :n] = toy.pair
+    chosen = np.zeros((1, 0), dtype=np.int64)  # (C, levels so far)
+    total = np.zeros(1)
+    start = 0
+    for m in toy.level_sizes:
+        options = np.append(np.arange(start, start + m), n)  # (m + 1,)
+        start += m
+        add = np.broadcast_to(unary[options], (len(total), m + 1)).copy()
+        ok = np.ones((len(total), m + 1), dtype=bool)
+        for a in range(chosen.shape[1]):
+            add += pair[chosen[:, a, None], options[None, :]]
+            ok &= ~incompat[chosen[:, a, None], options[None, :]]
+        rows, cols = np.nonzero(ok)
+        total = (total[:, None] + add)[rows, cols]
+        chosen = np.concatenate([chosen[rows], options[cols, None]], axis=1)
+    return float(total.max())

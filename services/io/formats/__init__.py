@@ -1,0 +1,1 @@
+"""Point-cloud format readers: each opens a file as a RawSource of chunks (see base.py)."""
