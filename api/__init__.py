@@ -1,0 +1,1 @@
+"""The HTTP API (FastAPI): ``api.app.create_app``; ``python -m api.openapi`` writes ``openapi.yaml``."""

@@ -5,6 +5,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from fastapi import FastAPI
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from api import problems
 from api.auth import is_loopback
@@ -41,8 +44,8 @@ def create_app(
         title="MonteScan",
         version="0.1.0",
         description=DESCRIPTION,
-        max_body_size=settings.max_upload_bytes + FORM_OVERHEAD_BYTES,
     )
+    app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes + FORM_OVERHEAD_BYTES)
     app.state.settings = settings
     app.state.store = store
     app.state.enqueue = enqueue
@@ -53,6 +56,38 @@ def create_app(
     for event in ("job.succeeded", "job.failed", "job.canceled", "job.progress"):
         _document_webhook(app, event)
     return app
+
+
+class BodyLimit:
+    """Refuse request bodies over ``max_bytes`` with a 413 problem: at once when Content-Length says
+    so, else as soon as the streamed body passes the limit (nothing more is read)."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app, self.max_bytes = app, max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        detail = f"the request body is larger than the limit of {self.max_bytes} bytes"
+        length = dict(scope.get("headers") or []).get(b"content-length", b"")
+        if length.isdigit() and int(length) > self.max_bytes:
+            body = {"type": "about:blank", "title": "Content Too Large", "status": 413, "detail": detail}
+            body["instance"] = scope.get("path", "")
+            await JSONResponse(body, 413, media_type=problems.PROBLEM_JSON)(scope, receive, send)
+            return
+        seen = 0
+
+        async def limited() -> Message:
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.max_bytes:
+                    raise HTTPException(413, detail)
+            return message
+
+        await self.app(scope, limited, send)
 
 
 def _document_webhook(app: FastAPI, event: str) -> None:

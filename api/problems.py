@@ -76,8 +76,6 @@ def install(app: FastAPI) -> None:
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         status = exc.status_code
         detail = exc.detail if isinstance(exc.detail, str) else None
-        if status == 413:
-            detail = "the request body is larger than the upload limit"
         return problem_response(request, status, HTTPStatus(status).phrase, detail, dict(exc.headers or {}))
 
     @app.exception_handler(RequestValidationError)

@@ -4,9 +4,11 @@
 
 Metric network: RMSE / Spearman of predicted vs true IoU on fresh simulated scenes, the share of
 perturbed plans the ground-truth plan beats, ms per call (forward, and forward + backward w.r.t. F).
-Segmenter: proposal recall (IoU >= 0.7) and precision on fresh simulated scenes, on occupancy-like
-renderings of them and on the real occupancy maps of ../shared/real_data (LGPL, Fraunhofer IPA,
-academic and non-commercial use; skipped when absent), against the classical segmenter.
+Segmenter: proposal recall (IoU >= 0.7) and precision, learned (``LearnedSegmenter``, as the pipeline
+calls it) against the classical segmenter, on the same evidence: fresh simulated scans loaded by the
+pipeline (``load_input``: density framing and wall extent from the points), occupancy-like renderings
+of simulated plans, and the real occupancy maps of ../shared/real_data read by the pipeline's reader
+(LGPL, Fraunhofer IPA, academic and non-commercial use; skipped when absent).
 Prints a table and writes bench/results/models.json.
 """
 
@@ -16,6 +18,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,8 +28,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from models.metric import load_metric_network  # noqa: E402
-from models.scenes import Scene, occupancy_like, occupancy_scene, simulated_scenes  # noqa: E402
-from models.segmenter import instances_from_maps, load_segmenter, predict_maps  # noqa: E402
+from models.scenes import Scene, occupancy_like, occupancy_scene, plan_to_pixels, simulated_scenes  # noqa: E402
+from models.segmenter import LearnedSegmenter  # noqa: E402
 from models.train_metric import evaluate, ranking_set, validation_set  # noqa: E402
 from models.train_segmenter import proposal_scores  # noqa: E402
 
@@ -60,34 +63,99 @@ def bench_metric(scenes: list[Scene]) -> dict:
     return scores
 
 
-def classical_masks(scene: Scene, known_free: np.ndarray | None) -> list[np.ndarray]:
+@dataclass
+class MapCase:
+    """A map as the pipeline loads it (``load_input``), its evidence and the ground-truth rooms."""
+
+    scene: Scene
+    evidence: object
+
+
+def sim_cases(preset: str, count: int, seed: int) -> list[MapCase]:
+    """Fresh simulator scans read by the pipeline (density map framing, wall extent from the points)."""
     from services.floorplan.evidence import compute_evidence
+    from services.floorplan.pipeline import FloorplanOptions, load_input
+    from services.sim import generate_scene
+
+    cases = []
+    for index in range(count):
+        sim_scene = generate_scene(preset, seed, index)
+        loaded = load_input(sim_scene.points, FloorplanOptions())
+        dmap = loaded.density
+        mpp = dmap.transform.metres_per_pixel
+        plan = sim_scene.plan
+        plan.rooms = [room for room in plan.rooms if room.level in (None, 0)]
+        scene = Scene(dmap.image, plan_to_pixels(plan, dmap.transform), mpp, name=f"{preset}-{seed}-{index}")
+        evidence = compute_evidence(dmap.image, mpp, loaded.known_free, wall_extent=loaded.wall_extent)
+        cases.append(MapCase(scene, evidence))
+    return cases
+
+
+def map_cases(scenes: list[Scene]) -> list[MapCase]:
+    from services.floorplan.evidence import compute_evidence
+
+    return [MapCase(s, compute_evidence(s.density, s.metres_per_pixel, s.free)) for s in scenes]
+
+
+def score_segmenters(cases: list[MapCase]) -> dict:
+    """Proposal recall / precision of the learned segmenter (as the pipeline calls it) and the classical one."""
     from services.floorplan.segments import ClassicalSegmenter
 
-    evidence = compute_evidence(scene.density, scene.metres_per_pixel, known_free=known_free)
-    return [segment.mask for segment in ClassicalSegmenter()(evidence)]
-
-
-def learned_masks(scene: Scene) -> list[np.ndarray]:
-    network = load_segmenter("cpu")
-    interior, boundary = predict_maps(scene.density, network, scene.metres_per_pixel)
-    return instances_from_maps(interior, boundary, min_area_px=max(1, int(0.6 / scene.metres_per_pixel**2)))
-
-
-def score_segmenters(scenes: list[Scene], known_free: list[np.ndarray | None]) -> dict:
     out = {}
-    for name, fn in (("learned", lambda s, k: learned_masks(s)), ("classical", classical_masks)):
+    for name, segmenter in (("learned", LearnedSegmenter(device="cpu")), ("classical", ClassicalSegmenter())):
         found = rooms = matched = segments = 0
         start = time.perf_counter()
-        for scene, free in zip(scenes, known_free, strict=True):
-            f, m, n = proposal_scores(fn(scene, free), scene.masks)
-            found, matched, segments, rooms = found + f, matched + m, segments + n, rooms + len(scene.masks)
+        for case in cases:
+            masks = [segment.mask for segment in segmenter(case.evidence)]
+            f, m, n = proposal_scores(masks, case.scene.masks)
+            found, matched, segments, rooms = found + f, matched + m, segments + n, rooms + len(case.scene.masks)
         out[name] = {
             "recall": found / max(1, rooms),
             "precision": matched / max(1, segments),
             "rooms": rooms,
             "segments": segments,
-            "ms_per_map": (time.perf_counter() - start) / max(1, len(scenes)) * 1000,
+            "ms_per_map": (time.perf_counter() - start) / max(1, len(cases)) * 1000,
+        }
+    return out
+
+
+def bench_pipeline(preset: str, count: int, seed: int, iterations: int, seconds: float) -> dict:
+    """Room / corner F1 of the pipeline with learned parts against the classical stand-ins, same scans."""
+    from services.eval.floorplan import evaluate_scene
+    from services.floorplan.metric import NetworkMetric
+    from services.floorplan.pipeline import FloorplanOptions, run_floorplan
+    from services.sim import generate_scene
+
+    variants = {
+        "classical": {},
+        "learned segmenter": {"segmenter": LearnedSegmenter(device="cpu")},
+        "learned metric": {"metric": NetworkMetric(load_metric_network("cpu"))},
+        "learned both": {
+            "segmenter": LearnedSegmenter(device="cpu"),
+            "metric": NetworkMetric(load_metric_network("cpu")),
+        },
+    }
+    out: dict = {}
+    for name, parts in variants.items():
+        scores, start = [], time.perf_counter()
+        for index in range(count):
+            sim_scene = generate_scene(preset, seed, index)
+            options = FloorplanOptions(iterations=iterations, seconds=seconds, device="cpu", **parts)
+            result = run_floorplan(sim_scene.points, options)
+            transform = result.density.transform
+            pred = [transform.to_pixels(np.asarray(r.polygon.exterior.coords)[:-1]) for r in result.plan.rooms]
+            gt = [transform.to_pixels(np.asarray(r.polygon.exterior.coords)[:-1]) for r in sim_scene.plan.rooms]
+            scores.append(evaluate_scene(pred, gt, size=(transform.height, transform.width)))
+        p = float(np.mean([sc.room_precision for sc in scores]))
+        r = float(np.mean([sc.room_recall for sc in scores]))
+        cp = float(np.mean([sc.corner_precision for sc in scores]))
+        cr = float(np.mean([sc.corner_recall for sc in scores]))
+        out[name] = {
+            "room_precision": p,
+            "room_recall": r,
+            "room_f1": 2 * p * r / (p + r) if p + r else 0.0,
+            "corner_f1": 2 * cp * cr / (cp + cr) if cp + cr else 0.0,
+            "seconds_per_scene": (time.perf_counter() - start) / max(1, count),
         }
     return out
 
@@ -98,34 +166,30 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=7_000_000, help="fresh simulator seed (training uses 0 and 1e6)")
     parser.add_argument("--preset", default="s3d-like")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--pipeline-scenes", type=int, default=4, help="scenes of the end-to-end comparison (0: skip)")
+    parser.add_argument("--iterations", type=int, default=60, help="MCTS iterations of the end-to-end comparison")
+    parser.add_argument("--seconds", type=float, default=30.0, help="search time limit per scene")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     scenes = simulated_scenes(args.preset, args.scenes, seed=args.seed)
     results: dict = {"preset": args.preset, "scenes": args.scenes, "seed": args.seed}
     results["metric"] = bench_metric(scenes)
-    results["segmenter_sim"] = score_segmenters(scenes, [None] * len(scenes))
+    results["segmenter_sim"] = score_segmenters(sim_cases(args.preset, args.scenes, args.seed))
     rng = np.random.default_rng(args.seed)
-    occupancy = [occupancy_like(scene, rng) for scene in scenes]
-    results["segmenter_occupancy_like"] = score_segmenters(occupancy, [None] * len(occupancy))
+    results["segmenter_occupancy_like"] = score_segmenters(map_cases([occupancy_like(s, rng) for s in scenes]))
     if REAL_MAPS.is_dir():
-        import cv2
-
         for variant in ("", "_furnitures"):
-            real, free = [], []
+            real = []
             for gt in sorted(REAL_MAPS.glob("*_gt_segmentation.png")):
                 name = gt.name.removesuffix("_gt_segmentation.png")
-                path = REAL_MAPS / f"{name}{variant}.png"
-                real.append(occupancy_scene(path, gt))
-                free.append(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) >= 250)
-            results[f"segmenter_real{variant or '_plain'}"] = score_segmenters(real, free)
+                real.append(occupancy_scene(REAL_MAPS / f"{name}{variant}.png", gt))
+            results[f"segmenter_real{variant or '_plain'}"] = score_segmenters(map_cases(real))
     else:
         print(f"real occupancy maps absent ({REAL_MAPS}): skipped")
-    try:
-        import services.floorplan.pipeline  # noqa: F401
-
-        results["pipeline"] = "pipeline exists; learned-vs-classical end-to-end comparison not wired here yet"
-    except ImportError:
-        results["pipeline"] = "services.floorplan.pipeline does not exist yet: no end-to-end comparison"
+    if args.pipeline_scenes > 0:
+        results["pipeline"] = bench_pipeline(
+            args.preset, args.pipeline_scenes, args.seed, args.iterations, args.seconds
+        )
     m = results["metric"]
     print(f"metric network ({args.scenes} fresh {args.preset} scenes)")
     print(f"  RMSE {m['rmse']:.4f}  Spearman {m['spearman']:.4f}  GT beats perturbed {m['gt_beats_perturbed']:.4f}")
@@ -140,7 +204,15 @@ def main() -> int:
                     f"{key:32s} {method:10s} {s['recall']:7.3f} {s['precision']:7.3f} {s['rooms']:6d} "
                     f"{s['segments']:6d} {s['ms_per_map']:8.0f}"
                 )
-    print(results["pipeline"])
+    if "pipeline" in results:
+        print(
+            f"pipeline ({args.pipeline_scenes} scenes, {args.iterations} iterations): room P / R / F1, corner F1, s"
+        )
+        for name, v in results["pipeline"].items():
+            print(
+                f"  {name:18s} {v['room_precision']:.3f} / {v['room_recall']:.3f} / {v['room_f1']:.3f}  "
+                f"{v['corner_f1']:.3f}  {v['seconds_per_scene']:.1f}"
+            )
     out = ROOT / "bench" / "results" / "models.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2))

@@ -103,7 +103,16 @@ def run(args: argparse.Namespace) -> dict:
         MONTESCAN_MAX_CONCURRENT_JOBS_PER_KEY=str(args.jobs + 10),
         PYTHONPATH=str(ROOT),
     )
-    if args.database_url:
+    schema = None
+    if args.database_url.startswith("postgresql"):  # a private schema, dropped at the end
+        from sqlalchemy import create_engine, text
+
+        schema = f"montescan_bench_{os.getpid()}"
+        with create_engine(args.database_url).begin() as conn:
+            conn.execute(text(f'CREATE SCHEMA "{schema}"'))
+        sep = "&" if "?" in args.database_url else "?"
+        env["MONTESCAN_DATABASE_URL"] = f"{args.database_url}{sep}options=-csearch_path%3D{schema}"
+    elif args.database_url:
         env["MONTESCAN_DATABASE_URL"] = args.database_url
     if args.broker_url:
         env.update(MONTESCAN_BROKER_URL=args.broker_url, MONTESCAN_QUEUE_PREFIX=f"bench{os.getpid()}.")
@@ -126,7 +135,7 @@ def run(args: argparse.Namespace) -> dict:
                         break
                 except httpx.HTTPError:
                     time.sleep(0.2)
-            data = {"iterations": str(args.iterations), "seconds": "10"}
+            data = {"iterations": str(args.iterations), "seconds": "10", "method": args.method}
 
             def submit(_: int) -> tuple[float, str]:
                 started = time.perf_counter()
@@ -160,6 +169,17 @@ def run(args: argparse.Namespace) -> dict:
         stop_polling.set()
         for process in processes:
             stop(process)
+        if args.broker_url.startswith("redis"):
+            import redis
+
+            client = redis.Redis.from_url(args.broker_url)
+            for key in client.scan_iter(f"{env['MONTESCAN_QUEUE_PREFIX']}*"):
+                client.delete(key)
+        if schema is not None:
+            from sqlalchemy import create_engine, text
+
+            with create_engine(args.database_url).begin() as conn:
+                conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
     statuses = [b["status"] for b in done.values()]
     return {
         "backend": "postgres+redis" if args.broker_url else "embedded (sqlite + filesystem broker)",
@@ -167,6 +187,7 @@ def run(args: argparse.Namespace) -> dict:
         "jobs": args.jobs,
         "workers": args.workers,
         "iterations": args.iterations,
+        "method": args.method,
         "warmup_status": warm_body.get(warm, {}).get("status"),
         "succeeded": statuses.count("succeeded"),
         "unfinished": args.jobs - len(done),
@@ -182,7 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=20)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--pollers", type=int, default=4)
-    parser.add_argument("--iterations", type=int, default=10, help="MCTS iterations per job")
+    parser.add_argument("--iterations", type=int, default=5, help="MCTS iterations per job")
+    parser.add_argument("--method", default="mcts", choices=["full", "mcts", "dp", "classical"])
     parser.add_argument("--timeout", type=float, default=300.0, help="stop after this many seconds")
     parser.add_argument("--database-url", default="")
     parser.add_argument("--broker-url", default="")

@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     tick = lambda done, total: scenes_bar.update(1)  # noqa: E731
     train = simulated_scenes(config.preset, config.train_scenes, seed=config.seed, cache_dir=cache, progress=tick)
     val = simulated_scenes(
-        config.preset, config.val_scenes, seed=config.seed + VAL_SEED, cache_dir=cache, progress=tick
+        config.val_preset, config.val_scenes, seed=config.seed + VAL_SEED, cache_dir=cache, progress=tick
     )
     scenes_bar.close()
     bar = tqdm(total=config.steps, disable=args.no_progress, desc=f"train {args.model}")

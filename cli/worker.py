@@ -49,13 +49,7 @@ def worker_argv(queues: str, concurrency: int, loglevel: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    import sys
-
-    from services.jobs.registry import preload
-
     argv = worker_argv(args.queues, args.concurrency, args.loglevel)
-    for failure in preload([k.strip() for k in args.queues.split(",")]):
-        print(f"montescan worker: warning: pipeline not loaded ({failure}); its jobs will fail", file=sys.stderr)
     from workers.app import app
 
     app.worker_main(argv)

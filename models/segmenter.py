@@ -215,16 +215,23 @@ class LearnedSegmenter:
     """The pipeline's ``Segmenter`` interface (``services.floorplan.segments``) on the learned segmenter:
     evidence -> room segments over all thresholds, plus the paper's merges of overlapping segments."""
 
-    def __init__(self, thresholds: Sequence[float] = THRESHOLDS, min_area_m2: float = 0.6, device=None) -> None:
+    def __init__(
+        self,
+        thresholds: Sequence[float] = THRESHOLDS,
+        min_area_m2: float = 0.6,
+        device: torch.device | str | None = None,
+        path: Path | None = None,
+    ) -> None:
         self.thresholds = tuple(thresholds)
         self.min_area_m2 = min_area_m2
         self.device = device
+        self.path = path
 
     def __call__(self, evidence) -> list:
         from services.floorplan.segments import Segment, dedupe, merge_overlapping
 
         mpp = evidence.metres_per_pixel
-        network = load_segmenter(self.device)
+        network = load_segmenter(self.device, self.path)
         interior, boundary = predict_maps(evidence.density, network, mpp)
         masks = instances_from_maps(interior, boundary, self.thresholds, max(1, int(self.min_area_m2 / mpp**2)))
         segments = [Segment(mask, source="unet") for mask in masks]

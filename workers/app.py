@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from celery import Celery
-from celery.signals import worker_ready, worker_shutdown
+from celery.signals import worker_process_init, worker_ready, worker_shutdown
 from kombu import Queue
 
 from services.settings import Settings, get_settings
@@ -143,6 +143,16 @@ def _start_maintenance(**_: Any) -> None:
     thread.start()
     _maintenance.append(thread)
     log.info("montescan worker %d ready (storage %s)", os.getpid(), Path(app.montescan_settings.storage_dir).resolve())
+
+
+@worker_process_init.connect
+def _preload_pipelines(**_: Any) -> None:
+    """Import the pipelines in each pool process, after the fork: a parent that had run torch
+    before forking can leave its children's thread pools deadlocked."""
+    from services.jobs.registry import PIPELINES, preload
+
+    for failure in preload(list(PIPELINES)):
+        log.warning("pipeline not loaded (%s); its jobs will fail", failure)
 
 
 @worker_shutdown.connect

@@ -29,7 +29,8 @@ class Proposal:
 
     ``params``: initial refinable parameters (e.g. one (n_i, 2) vertex tensor per ring); the
     search never mutates them (refinement works on copies). ``incompatible``: ids that cannot be
-    selected together with this one (made symmetric by the game). ``payload``: application data.
+    selected together with this one (made symmetric by the game; ids absent from
+    the game are ignored). ``payload``: application data.
     """
 
     id: int
@@ -104,8 +105,8 @@ class Game:
         for k, p in enumerate(self.proposals):
             for other in p.incompatible:
                 j = self.index.get(other)
-                if j is None:
-                    raise InputError(f"proposal {p.id} lists unknown incompatible id {other}")
+                if j is None:  # not in this game (e.g. pruned): nothing to exclude
+                    continue
                 blocked[k] |= 1 << j
                 blocked[j] |= 1 << k
         self._removed = [blocked[k] | self._level_mask[p.level] for k, p in enumerate(self.proposals)]

@@ -36,9 +36,6 @@ from services.engine.game import Game, GameState, Move, Objective, Proposal
 from services.engine.refine import Refinement
 from services.errors import Cancelled, InputError
 
-import os
-AMAF_MAX = bool(int(os.environ.get("AMAF_MAX", "0")))
-
 
 @dataclass
 class SearchConfig:
@@ -48,7 +45,13 @@ class SearchConfig:
     at whichever comes first. ``refine_steps``: K Adam steps per leaf visit (0: no refinement),
     ``learning_rate``: Adam's; ``final_refine_steps``: Adam steps on the read-out solution.
     ``exploration``: UCB weight on normalised scores; ``exploration_decay`` in [0, 1]: the fraction
-    of it lost linearly over the budget. ``refine_tolerance``: a refined leaf is converged when one
+    of it lost linearly over the budget. ``mean_weight`` in [0, 1] blends the mean backed-up score
+    into the exploitation term (0: the paper's max backup, 1: MonteScene's "AVG" mode).
+    ``rollout_incumbent`` in [0, 1]: probability that a simulation step repeats the best solution's
+    choice (0: the paper's uniform random simulation). ``share_refined``: a new solution starts
+    each proposal from its parameters in the best-scoring refined solution containing it (as
+    MonteScene's shared parameters; Adam state stays per solution), else from the proposal's own.
+    ``refine_tolerance``: a refined leaf is converged when one
     visit improves its loss by less than this (relative), and is then scored from the cache.
     ``return_on_cancel``: return the best so far instead of raising Cancelled.
     """
@@ -57,13 +60,13 @@ class SearchConfig:
     seconds: float | None = None
     refine_steps: int = 0
     learning_rate: float = 0.05
-    exploration: float = 0.5
+    exploration: float = 1.0
     exploration_decay: float = 0.5
     final_refine_steps: int = 0
     refine_tolerance: float = 1e-4
     rollout_incumbent: float = 0.0
+    share_refined: bool = False
     mean_weight: float = 0.0
-    rave: float = 0.0
     seed: int = 0
     return_on_cancel: bool = False
 
@@ -79,6 +82,8 @@ class SearchConfig:
             raise InputError(f"learning_rate must be > 0, got {self.learning_rate}")
         if not 0 <= self.rollout_incumbent <= 1:
             raise InputError(f"rollout_incumbent must be in [0, 1], got {self.rollout_incumbent}")
+        if not 0 <= self.mean_weight <= 1:
+            raise InputError(f"mean_weight must be in [0, 1], got {self.mean_weight}")
         if self.exploration < 0 or not 0 <= self.exploration_decay <= 1:
             raise InputError("exploration must be >= 0 and exploration_decay in [0, 1]")
 
@@ -111,11 +116,10 @@ class SearchResult:
 
 
 class _Node:
-    __slots__ = ("state", "key", "moves", "children", "untried", "visits", "best", "total", "exhausted")
+    __slots__ = ("state", "moves", "children", "untried", "visits", "best", "total", "exhausted")
 
-    def __init__(self, state: GameState, key: object = None):
+    def __init__(self, state: GameState):
         self.state = state
-        self.key = key  # the move that led here: a proposal id, or ("empty", level)
         self.moves: list[Move] | None = None
         self.children: list[_Node | None] = []
         self.untried: list[int] = []
@@ -151,12 +155,12 @@ class _Search:
         self.hi = -math.inf
         self.best = -math.inf
         self.incumbent: frozenset[int] = frozenset()
-        self.amaf: dict[object, list[float]] = {}
+        self.shared: dict[int, tuple[float, list[torch.Tensor]]] = {}
         self.root = self._new_node(game.initial_state())
 
-    def _new_node(self, state: GameState, key: object = None) -> _Node:
+    def _new_node(self, state: GameState) -> _Node:
         self.stats.nodes += 1
-        return _Node(state, key)
+        return _Node(state)
 
     def _expand(self, node: _Node) -> list[Move]:
         moves = self.game.legal_moves(node.state)
@@ -168,9 +172,7 @@ class _Search:
     def _child(self, node: _Node, i: int) -> _Node:
         child = node.children[i]
         if child is None:
-            move = node.moves[i]  # type: ignore[index]
-            key = ("empty", self.game.current_level(node.state)) if move is None else move.id
-            child = self._new_node(self.game.step(node.state, move), key)
+            child = self._new_node(self.game.step(node.state, node.moves[i]))  # type: ignore[index]
             node.children[i] = child
             node.untried.remove(i)
         return child
@@ -201,13 +203,20 @@ class _Search:
             sol.converged = True
             return sol.score, False
         if sol.refinement is None:
-            sol.refinement = Refinement(proposals, cfg.learning_rate)
+            start = None
+            if cfg.share_refined:
+                start = [self.shared[p.id][1] if p.id in self.shared else p.params for p in proposals]
+            sol.refinement = Refinement(proposals, cfg.learning_rate, start)
         loss = sol.refinement.step(self.objective, cfg.refine_steps)
         self.stats.refinements += cfg.refine_steps if loss is not None else 0
         sol.score = self._score(proposals, sol.refinement.params)
         if sol.score > sol.best_score:
             sol.best_score = sol.score
             sol.best_params = sol.refinement.detached()
+            if cfg.share_refined:
+                for p, ps in zip(proposals, sol.best_params, strict=True):
+                    if p.id not in self.shared or self.shared[p.id][0] < sol.score:
+                        self.shared[p.id] = (sol.score, ps)
         if loss is None:
             sol.converged = True
         elif sol.loss is not None:
@@ -242,17 +251,6 @@ class _Search:
         if score > self.best:
             self.best = score
             self.incumbent = frozenset(node.state.selected_ids)
-        if self.config.rave > 0:
-            amaf = self.amaf
-            for n in path[1:]:
-                entry = amaf.get(n.key)
-                if entry is None:
-                    amaf[n.key] = [1, score, score]
-                else:
-                    entry[0] += 1
-                    entry[1] += score
-                    if score > entry[2]:
-                        entry[2] = score
         for n in path:
             n.visits += 1
             n.total += score
@@ -288,16 +286,11 @@ class _Search:
         inv = 1.0 / (hi - lo) if hi > lo else 0.0
         log_n = 2.0 * math.log(max(node.visits, 1))
         mix = self.config.mean_weight
-        rave = self.config.rave
         best_i, best_u = -1, -math.inf
         for i, ch in enumerate(children):
             if ch.exhausted:  # type: ignore[union-attr]
                 continue
             q = ch.best if mix == 0.0 else (1.0 - mix) * ch.best + mix * ch.total / ch.visits  # type: ignore[union-attr]
-            if rave > 0:
-                a = self.amaf[ch.key]  # type: ignore[union-attr]
-                beta = math.sqrt(rave / (3.0 * ch.visits + rave))  # type: ignore[union-attr]
-                q = (1.0 - beta) * q + beta * (a[2] if AMAF_MAX else a[1] / a[0])
             u = (q - lo) * inv + c_t * math.sqrt(log_n / ch.visits)  # type: ignore[union-attr]
             if u > best_u:
                 best_i, best_u = i, u

@@ -49,22 +49,29 @@ class _SoftWinding(torch.autograd.Function):
     """
 
     @staticmethod
-    def _terms(a, b, gu, gv, c):
+    def _deltas(a, b, gu, gv):
         ax = a[..., 0, None, None] - gu[:, None, None, :]  # (R, E, 1, w)
         ay = a[..., 1, None, None] - gv[:, None, :, None]  # (R, E, h, 1)
         bx = b[..., 0, None, None] - gu[:, None, None, :]
         by = b[..., 1, None, None] - gv[:, None, :, None]
+        return ax, ay, bx, by
+
+    @staticmethod
+    def _terms(a, b, gu, gv, k):
+        ax, ay, bx, by = _SoftWinding._deltas(a, b, gu, gv)
         det = torch.mul(ax, by).addcmul_(ay, bx, value=-1.0)  # (R, E, h, w)
         dot = (ax * bx) + (ay * by)
-        angle = torch.atan2(det.abs(), dot)  # angle(a m b) in [0, pi]
-        denom = det.abs().mul_(c).add_(1.0)  # 1 + c |det|
-        return ax, ay, bx, by, det, dot, angle, denom
+        denom = det.abs()
+        angle = torch.atan2(denom, dot)  # angle(a m b) in [0, pi]
+        denom.add_(k)  # s(c det) = c det / (1 + c |det|) = det / (k + |det|), k = 1 / c
+        return det, dot, angle, denom
 
     @staticmethod
     def forward(ctx, a, b, gu, gv, c):  # type: ignore[override]
-        _, _, _, _, det, dot, angle, denom = _SoftWinding._terms(a, b, gu, gv, c)
-        out = (det * angle).div_(denom).sum(dim=1).mul_(c)  # sum_edges s(c det) * angle
-        ctx.c = c
+        k = 1.0 / c
+        det, dot, angle, denom = _SoftWinding._terms(a, b, gu, gv, k)
+        out = (det * angle).div_(denom).sum(dim=1)  # sum_edges s(c det) * angle
+        ctx.k = k
         ctx.keep = det.numel() <= SAVE_ELEMENTS
         if ctx.keep:
             ctx.save_for_backward(a, b, gu, gv, det, dot, angle, denom)
@@ -74,24 +81,21 @@ class _SoftWinding(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, grad):  # type: ignore[override]
-        c = ctx.c
+        k = ctx.k
         if ctx.keep:
             a, b, gu, gv, det, dot, angle, denom = ctx.saved_tensors
-            ax = a[..., 0, None, None] - gu[:, None, None, :]
-            ay = a[..., 1, None, None] - gv[:, None, :, None]
-            bx = b[..., 0, None, None] - gu[:, None, None, :]
-            by = b[..., 1, None, None] - gv[:, None, :, None]
         else:
             a, b, gu, gv = ctx.saved_tensors
-            ax, ay, bx, by, det, dot, angle, denom = _SoftWinding._terms(a, b, gu, gv, c)
+            det, dot, angle, denom = _SoftWinding._terms(a, b, gu, gv, k)
+        ax, ay, bx, by = _SoftWinding._deltas(a, b, gu, gv)
         g = grad[:, None]  # (R, 1, h, w)
-        # f = s angle, s = c det / (1 + c |det|), angle = atan2(|det|, dot), r2 = det^2 + dot^2 = |a|^2 |b|^2:
-        # df/ddet = c angle / (1 + c|det|)^2 + c |det| dot / ((1 + c|det|) r2), df/ddot = -c |det| det / (...)
-        r2 = ((ax * ax) + (ay * ay)).mul_((bx * bx) + (by * by)).mul_(denom)
-        q = det.abs().div_(r2.clamp_(min=torch.finfo(det.dtype).tiny))  # |det| / ((1 + c|det|) r2)
-        g_det = (angle / denom).div_(denom).addcmul_(q, dot).mul_(g)
-        g_dot = q.mul_(det).mul_(g)  # the negated df/ddot
-        # det = ax by - ay bx, dot = ax bx + ay by.
+        # f = s angle with s = det / D, D = k + |det|, angle = atan2(|det|, dot), r2 = det^2 + dot^2:
+        # df/ddet = k angle / D^2 + |det| dot / (D r2),  df/ddot = -|det| det / (D r2)
+        q = (det * det).addcmul_(dot, dot).clamp_(min=torch.finfo(det.dtype).tiny).mul_(denom)
+        q = torch.div(det.abs(), q, out=q)  # |det| / (D r2)
+        g_det = (angle * k).div_(denom).div_(denom).addcmul_(q, dot).mul_(g)
+        g_dot = q.mul_(det).mul_(g)  # -df/ddot
+        # det = ax by - ay bx, dot = ax bx + ay by; ax, bx vary along w only, ay, by along h only.
         det_h, det_w = g_det.sum(dim=3), g_det.sum(dim=2)  # (R, E, h), (R, E, w)
         dot_h, dot_w = g_dot.sum(dim=3), g_dot.sum(dim=2)
         ax, bx = ax[:, :, 0, :], bx[:, :, 0, :]
@@ -102,7 +106,7 @@ class _SoftWinding(torch.autograd.Function):
         gb = torch.stack(
             (-(det_h * ay).sum(-1) - (dot_w * ax).sum(-1), (det_w * ax).sum(-1) - (dot_h * ay).sum(-1)), dim=-1
         )
-        return ga.mul_(c), gb.mul_(c), None, None, None
+        return ga, gb, None, None, None
 
 
 def signed_area(ring: torch.Tensor) -> torch.Tensor:
@@ -212,35 +216,37 @@ def rasterize_boxes(
     n_poly = len(polygons)
     c = sharpness / (unit * unit)
 
-    with torch.no_grad():
-        flat_rings = [r for rings in polygons for r in rings]
-        ring_poly = torch.tensor([i for i, rings in enumerate(polygons) for _ in rings], device=dev)
-        ring_first = torch.tensor([j == 0 for rings in polygons for j in range(len(rings))], device=dev)
-        allv = [torch.cat([r.detach() for r in rings]) for rings in polygons]
-        plo = torch.stack([v.amin(0) for v in allv])  # (P, 2)
-        phi = torch.stack([v.amax(0) for v in allv])
-        if not (torch.isfinite(plo).all() and torch.isfinite(phi).all()):
-            raise InputError("polygon vertices must be finite")
-        size = torch.tensor([width - 1, height - 1], device=dev)
-        box_lo = (plo.floor().long() - pad).clamp(min=0).minimum(size)  # (P, 2) inclusive, in the image
-        box_hi = (phi.ceil().long() + pad).clamp(min=0).minimum(size)
-        ext = (box_hi - box_lo + 1).clamp(min=1)  # (P, 2) box size (w, h)
-        # Orientation: the exterior counts +1 and holes -1, whatever the input orientation.
-        areas = torch.stack([signed_area(r.detach()) for r in flat_rings])
-        ring_sign = torch.where(ring_first, 1.0, -1.0).to(dtype) * torch.where(areas < 0, -1.0, 1.0).to(dtype)
-        n_edges = max(r.shape[0] for r in flat_rings)
-        order = torch.argsort(ext[:, 0] * ext[:, 1], descending=True).tolist()
-        ext_l = ext.tolist()
-
-    # Pad every ring to n_edges vertices by repeating its last one (degenerate edges add exactly 0).
+    flat_rings = [r for rings in polygons for r in rings]
+    n_edges = max(r.shape[0] for r in flat_rings)
+    # Pad every ring to n_edges vertices by repeating its last one (degenerate edges add exactly 0;
+    # the ring still closes from its last vertex back to its first).
     padded = torch.stack(
         [torch.cat([r, r[-1:].expand(n_edges - r.shape[0], 2)]) if r.shape[0] < n_edges else r for r in flat_rings]
     ).to(dtype)
-    nxt = torch.cat([padded[:, 1:], padded[:, :1]], dim=1)
-    # A ring padded with copies of its last vertex closes back to its first vertex.
-    ring_of_poly: list[list[int]] = [[] for _ in range(n_poly)]
-    for k, p in enumerate(ring_poly.tolist()):
-        ring_of_poly[p].append(k)
+    nxt = torch.roll(padded, -1, dims=1)
+    ring_of_poly: list[list[int]] = []
+    for rings in polygons:
+        start = sum(len(r) for r in ring_of_poly)
+        ring_of_poly.append(list(range(start, start + len(rings))))
+    exterior = [r[0] for r in ring_of_poly]
+
+    with torch.no_grad():
+        pts = padded.detach()
+        if not torch.isfinite(pts).all():
+            raise InputError("polygon vertices must be finite")
+        # Holes lie inside their exterior ring, so the exterior's box is the polygon's box.
+        ext_idx = torch.tensor(exterior, device=dev)
+        size = torch.tensor([width - 1, height - 1], device=dev)
+        box_lo = (pts[ext_idx].amin(1).floor().long() - pad).clamp(min=0).minimum(size)  # (P, 2) inclusive
+        box_hi = (pts[ext_idx].amax(1).ceil().long() + pad).clamp(min=0).minimum(size)
+        ext = box_hi - box_lo + 1  # (P, 2) box size (w, h)
+        # Orientation: the exterior counts +1 and holes -1, whatever the input orientation (shoelace sign).
+        area2 = (pts[..., 0] * nxt.detach()[..., 1] - nxt.detach()[..., 0] * pts[..., 1]).sum(1)
+        first = torch.zeros(len(flat_rings), dtype=torch.bool, device=dev)
+        first[ext_idx] = True
+        ring_sign = torch.where(first == (area2 >= 0), 1.0, -1.0).to(dtype)
+        ext_l = ext.tolist()
+        order = sorted(range(n_poly), key=lambda i: -ext_l[i][0] * ext_l[i][1])
 
     # Chunks of polygons of similar box size (sorted by area), each padded to its own largest box.
     chunks: list[list[int]] = []
@@ -267,9 +273,11 @@ def rasterize_boxes(
         rings = [k for p in chunk for k in ring_of_poly[p]]
         local = torch.tensor([slot[p] for p in chunk for _ in ring_of_poly[p]], device=dev)
         ridx = torch.tensor(rings, device=dev)
+        ring_a = padded if len(rings) == len(flat_rings) and rings == list(range(len(rings))) else padded[ridx]
+        ring_b = nxt if ring_a is padded else nxt[ridx]
         gv = (t0[local, None] + torch.arange(ch, device=dev)).to(dtype)  # (Rc, ch)
         gu = (l0[local, None] + torch.arange(cw, device=dev)).to(dtype)  # (Rc, cw)
-        wind = _SoftWinding.apply(padded[ridx], nxt[ridx], gu, gv, c)  # (Rc, ch, cw)
+        wind = _SoftWinding.apply(ring_a, ring_b, gu, gv, c)  # (Rc, ch, cw)
         wind = wind * (ring_sign[ridx] / (2.0 * math.pi))[:, None, None]
         poly = wind if len(rings) == len(chunk) else wind.new_zeros(len(chunk), ch, cw).index_add(0, local, wind)
         rows = torch.arange(ch, device=dev)[None, :] + t0[:, None]

@@ -8,8 +8,6 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-PAIR_SCALE = 0.7
-
 from services.engine.game import Game, Proposal
 
 
@@ -48,14 +46,15 @@ class ToyObjective:
         return self._value(proposals)
 
 
-def make_toy_game(seed: int, incompatible_fraction: float = 0.1) -> ToyGame:
-    """6-8 levels of 3-4 proposals (plus the empty move), Gaussian unary and sparse pairwise scores."""
+def make_toy_game(seed: int, incompatible_fraction: float = 0.1, pair_scale: float = 0.7) -> ToyGame:
+    """6-8 levels of 3-4 proposals (plus the empty move), N(0, 1) unary and sparse N(0, pair_scale)
+    pairwise scores (30 % of pairs); ``incompatible_fraction`` of cross-level pairs are incompatible."""
     rng = np.random.default_rng(seed)
     n_levels = int(rng.integers(6, 9))
     sizes = [int(rng.integers(3, 5)) for _ in range(n_levels)]
     n = sum(sizes)
     unary = rng.normal(0.0, 1.0, n)
-    pair = np.triu(rng.normal(0.0, PAIR_SCALE, (n, n)) * (rng.random((n, n)) < 0.3), 1)
+    pair = np.triu(rng.normal(0.0, pair_scale, (n, n)) * (rng.random((n, n)) < 0.3), 1)
     pair = pair + pair.T
     level_of = np.repeat(np.arange(n_levels), sizes)
     incompatible: list[set[int]] = [set() for _ in range(n)]
@@ -65,18 +64,21 @@ def make_toy_game(seed: int, incompatible_fraction: float = 0.1) -> ToyGame:
                 incompatible[i].add(j)
                 incompatible[j].add(i)
     proposals = [
-        Proposal(id=100 + k, level=int(level_of[k]), params=[], incompatible=frozenset(100 + j for j in incompatible[k]),
-                 payload=k)
+        Proposal(
+            id=100 + k, level=int(level_of[k]), incompatible=frozenset(100 + j for j in incompatible[k]), payload=k
+        )
         for k in range(n)
     ]
     return ToyGame(Game(proposals), unary, pair, sizes)
 
 
 def brute_force(toy: ToyGame) -> float:
-    """Best score over every legal selection (one proposal or none per level, no incompatible pair).
+    """Best score over every legal selection (one proposal or none per level, no incompatible pair)."""
+    return float(all_scores(toy).max())
 
-    Enumerates level by level, dropping partial selections with an incompatible pair early.
-    """
+
+def all_scores(toy: ToyGame) -> np.ndarray:
+    """Scores of every legal selection, enumerated level by level (incompatible pairs dropped early)."""
     n = len(toy.unary)
     incompat = np.zeros((n + 1, n + 1), dtype=bool)  # index n = the empty move
     for p in toy.game.proposals:
@@ -99,4 +101,4 @@ def brute_force(toy: ToyGame) -> float:
         rows, cols = np.nonzero(ok)
         total = (total[:, None] + add)[rows, cols]
         chosen = np.concatenate([chosen[rows], options[cols, None]], axis=1)
-    return float(total.max())
+    return total

@@ -227,10 +227,15 @@ def _occupancy_map(points, transform: PixelTransform, z_range, percentile, z_bin
             raise InputError("z_bin_m needs (N, 3) points")
         total += len(chunk)
         flat = _flat_pixels(chunk, transform, z_range)
-        keep = flat < pixels
-        binned += int(keep.sum())
-        zi = np.clip(((chunk[keep, 2] - z_range[0]) / z_bin).astype(np.int64), 0, nz - 1)
-        occupied[flat[keep] * nz + zi] = True
+        dropped = flat == pixels
+        binned += len(flat) - int(np.count_nonzero(dropped))
+        with np.errstate(invalid="ignore"):  # non-finite z belong to dropped points
+            zi = ((chunk[:, 2] - z_range[0]) * (1.0 / z_bin)).astype(np.int64)
+        np.clip(zi, 0, nz - 1, out=zi)
+        flat *= nz
+        flat += zi
+        flat[dropped] = pixels * nz
+        occupied[flat] = True
     if total == 0:
         raise InputError("the point cloud is empty")
     counts = occupied[:-1].reshape(pixels, nz).sum(axis=1).reshape(transform.height, transform.width)

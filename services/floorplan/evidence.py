@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 from skimage.filters import threshold_otsu
+from skimage.measure import regionprops
 
 from services.floorplan.transform import PixelTransform
 
@@ -29,6 +30,7 @@ class EvidenceConfig:
     wall_blur_m: float = 0.1
     height_bin_m: float = 0.1
     enclosure_closing_m: float = 0.5
+    structural_wall_m: float = 2.0
     wall_min_extent_m: float = 0.3
 
 
@@ -61,10 +63,12 @@ def _disk(radius_px: float) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
 
 
-def fill_small_holes(mask: np.ndarray, max_area_px: float) -> np.ndarray:
-    """``mask`` with every hole (background component not touching the border) under ``max_area_px`` filled."""
-    holes = ~mask
-    labels, count = ndimage.label(holes)
+def fill_small_holes(mask: np.ndarray, max_area_px: float, min_solidity: float = 0.3) -> np.ndarray:
+    """``mask`` with every compact hole filled: a background component not touching the border, of at
+    most ``max_area_px`` pixels and solidity (area / convex hull area) at least ``min_solidity``.
+    Furniture and clutter are compact blobs; a free-standing block of walls (the rooms inside a ring
+    corridor) is a thin outline of low solidity and stays."""
+    labels, count = ndimage.label(~mask)
     if count == 0:
         return mask.copy()
     sizes = np.bincount(labels.ravel(), minlength=count + 1)
@@ -72,7 +76,22 @@ def fill_small_holes(mask: np.ndarray, max_area_px: float) -> np.ndarray:
     small = sizes <= max_area_px
     small[0] = False
     small[border] = False
+    for region in regionprops(np.where(small[labels], labels, 0)):
+        if region.area >= 16 and region.solidity < min_solidity:
+            small[region.label] = False
     return mask | small[labels]
+
+
+def long_walls(wall: np.ndarray, min_extent_px: float) -> np.ndarray:
+    """Wall pixels of the 8-connected wall components whose bounding-box diagonal reaches ``min_extent_px``:
+    the building's walls, as opposed to furniture sides and clutter."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(wall.astype(np.uint8), connectivity=8)
+    if count <= 1:
+        return np.zeros_like(wall, dtype=bool)
+    diagonal = np.hypot(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT])
+    keep = diagonal >= min_extent_px
+    keep[0] = False
+    return keep[labels]
 
 
 def wall_threshold(density: np.ndarray) -> float:
@@ -161,7 +180,8 @@ def compute_evidence(
         free = footprint & ~wall
     density = np.clip(image / max(level, 1e-12), 0.0, 1.0)
     free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_OPEN, _disk(0.5)).astype(bool)
-    interior = fill_small_holes(free, filled_px)
+    structural = long_walls(wall, config.structural_wall_m / mpp)
+    interior = fill_small_holes(free, filled_px) & ~structural
     wall_soft = np.maximum(density, wall.astype(np.float64))
     sigma = max(config.wall_blur_m / mpp, 0.5)
     wall_soft = cv2.GaussianBlur(wall_soft, (0, 0), sigma)

@@ -126,3 +126,42 @@ def objective_for(
     masks = {k: segments[k].mask for k in sub.segments}
     core = FloorplanObjective(density, metric, masks, sub.window, **weights)
     return core, MonteFloorObjective(core)
+
+
+def fit_proposals(
+    proposals: Sequence[Sequence[RoomProposal]],
+    segments: Sequence[Segment],
+    density: torch.Tensor,
+    metric,
+    steps: int,
+    learning_rate: float,
+    margin: int = 8,
+) -> list[list[RoomProposal]]:
+    """Warm start of refinement: each proposal alone takes ``steps`` Adam steps on L (refinement weights)
+    in its segment's window, so the search's per-leaf refinement starts from polygons already on the
+    walls and only has to settle how the selected rooms fit together."""
+    if steps <= 0:
+        return [list(p) for p in proposals]
+    shape = tuple(density.shape)
+    out: list[list[RoomProposal]] = []
+    for k, props in enumerate(proposals):
+        if not props:
+            out.append([])
+            continue
+        window = group_window(segments, [k], shape, margin)  # type: ignore[arg-type]
+        core = FloorplanObjective(density, metric, {k: segments[k].mask}, window)
+        fitted = []
+        for prop in props:
+            rings = [
+                torch.tensor(r, dtype=density.dtype, device=density.device, requires_grad=True) for r in prop.rings
+            ]
+            optimizer = torch.optim.Adam(rings, lr=learning_rate)
+            for _ in range(steps):
+                optimizer.zero_grad(set_to_none=True)
+                core.loss([rings], [k], core.refinement).backward()
+                optimizer.step()
+            fitted.append(
+                RoomProposal(prop.segment, prop.d, [r.detach().cpu().numpy().astype(np.float64) for r in rings])
+            )
+        out.append(fitted)
+    return out

@@ -17,7 +17,11 @@ scores a plan by two IoU-like terms in [0, 1]:
   tanh(|dF/du| + |dF/dv|), i.e. "edges lie on walls, corners on wall corners". It separates a room
   split in two (the split line crosses free floor) from the true room, and pulls edges onto walls.
 
-f = (1 - beta) * region + beta * boundary. It behaves like an IoU (1 for a plan whose rooms exactly
+f = (1 - beta) * region + beta * boundary - rho * necked - rho_walls * inner_walls, two shape checks
+without gradient (``shape_penalties``): rooms that an erosion by half a door width splits into
+lobes, and walls inside a room's interior. Two rooms joined through a door explain the free floor
+about as well as the rooms apart; these priors tell them apart (the learned network would learn
+them from data). It behaves like an IoU (1 for a plan whose rooms exactly
 fill the free floor and whose outlines all lie on walls) but it is *not* a learned estimate of the
 IoU against a ground truth: it cannot know about rooms the scan does not show.
 """
@@ -27,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
+import cv2
 import numpy as np
 import torch
 
@@ -60,13 +65,19 @@ class ClassicalMetric:
     evidence: Evidence
     beta: float = 0.5
     gamma: float = 4.0
+    rho: float = 0.15
+    rho_walls: float = 0.5
+    inner_m: float = 0.1
+    neck_m: float = 0.9
+    lobe_m2: float = 0.5
     device: torch.device | str = "cpu"
 
     def __post_init__(self) -> None:
         ev = self.evidence
         self._interior = torch.as_tensor(ev.interior, dtype=torch.float32, device=self.device)
         self._wall = torch.as_tensor(ev.wall_soft, dtype=torch.float32, device=self.device)
-        self._blocked = torch.as_tensor(ev.wall & ~ev.interior, dtype=torch.float32, device=self.device)
+        self._blocked_np = (ev.wall & ~ev.interior).astype(np.uint8)
+        self._blocked = torch.as_tensor(self._blocked_np, dtype=torch.float32, device=self.device)
 
     def crops(self, window: Window) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         u0, v0, u1, v1 = window
@@ -83,26 +94,70 @@ class ClassicalMetric:
         _, wall, _ = self.crops(window)
         return (edges * wall.to(edges)).sum() / edges.sum().clamp(min=1e-6)
 
+    def shape_penalties(self, index_image: torch.Tensor, window: Window) -> tuple[float, float]:
+        """Two no-gradient room-shape checks on the hard labels of F, each a mean over rooms in [0, 1]:
+
+        - necked: the room falls apart into several lobes of at least ``lobe_m2`` when eroded by
+          ``neck_m / 2`` (rooms joined through a door-sized neck);
+        - inner walls: wall pixels (not clutter) strictly inside the room (eroded by ``inner_m``)
+          per pixel of its outline, capped at 1 (a room drawn across the wall between two rooms).
+        """
+        labels = np.rint(index_image.detach().cpu().numpy()).astype(np.int32)
+        count = int(labels.max(initial=0))
+        if count == 0:
+            return 0.0, 0.0
+        u0, v0, u1, v1 = window
+        blocked = self._blocked_np[v0:v1, u0:u1]
+        mpp = self.evidence.metres_per_pixel
+        radius = max(1, int(round(self.neck_m / 2 / mpp)))
+        neck = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+        r_in = max(2, int(round(self.inner_m / mpp)))
+        inner = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_in + 1, 2 * r_in + 1))
+        min_lobe = self.lobe_m2 / mpp**2
+        necked = walls = 0.0
+        for k in range(1, count + 1):
+            mask = (labels == k).astype(np.uint8)
+            area = int(mask.sum())
+            if area == 0:
+                continue
+            core = cv2.erode(mask, inner)
+            outline = area - int(cv2.erode(mask, np.ones((3, 3), np.uint8)).sum())
+            walls += min(1.0, float((core * blocked).sum()) / max(outline, 1))
+            if area >= 2 * min_lobe:
+                _, _, stats, _ = cv2.connectedComponentsWithStats(cv2.erode(mask, neck), connectivity=4)
+                necked += float(int((stats[1:, cv2.CC_STAT_AREA] >= min_lobe).sum()) > 1)
+        return necked / count, walls / count
+
     def __call__(self, density: torch.Tensor, index_image: torch.Tensor, window: Window) -> torch.Tensor:
         occupancy = index_image.clamp(0.0, 1.0)
         edges = soft_edges(index_image)
-        return (1.0 - self.beta) * self.region(occupancy, window) + self.beta * self.boundary(edges, window)
+        f = (1.0 - self.beta) * self.region(occupancy, window) + self.beta * self.boundary(edges, window)
+        if self.rho or self.rho_walls:
+            necked, walls = self.shape_penalties(index_image, window)
+            f = f - self.rho * necked - self.rho_walls * walls
+        return f
 
-    def room_scores(self, masks: np.ndarray) -> list[float]:
+    def room_scores(self, rooms: list[list[np.ndarray]]) -> list[float]:
         """Each room's own fit in [0, 1]: (1 - beta) * share of its area on interior evidence + beta * its
-        outline's mean wall evidence; ``masks`` (P, H, W) binary on the full map."""
+        outline's mean wall evidence; ``rooms``: per room its pixel rings (exterior first)."""
         interior = self.evidence.interior
         wall = self.evidence.wall_soft
+        h, w = interior.shape
         out = []
-        for mask in masks:
-            m = torch.as_tensor(mask, dtype=torch.float32)
-            area = float(m.sum())
+        for rings in rooms:
+            pts = [np.round(r).astype(np.int32) for r in rings]
+            lo = np.clip(np.min(pts[0], axis=0) - 2, 0, [w - 1, h - 1])
+            hi = np.clip(np.max(pts[0], axis=0) + 3, 1, [w, h])
+            mask = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.uint8)
+            cv2.fillPoly(mask, [p - lo for p in pts], 1)
+            area = float(mask.sum())
             if area <= 0:
                 out.append(0.0)
                 continue
-            precision = float((mask * interior).sum()) / area
-            edges = soft_edges(m).numpy()
-            bound = float((edges * wall).sum() / max(edges.sum(), 1e-6))
+            crop = (slice(lo[1], hi[1]), slice(lo[0], hi[0]))
+            precision = float((mask * interior[crop]).sum()) / area
+            edges = soft_edges(torch.as_tensor(mask, dtype=torch.float32)).numpy()
+            bound = float((edges * wall[crop]).sum() / max(edges.sum(), 1e-6))
             out.append((1.0 - self.beta) * precision + self.beta * bound)
         return out
 

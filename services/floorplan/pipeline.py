@@ -25,7 +25,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 
@@ -35,7 +34,7 @@ from services.errors import Cancelled, InputError
 from services.floorplan.classical import classical_rooms
 from services.floorplan.density import DensityMap, density_map, points_bounds
 from services.floorplan.evidence import Evidence, compute_evidence, vertical_extent
-from services.floorplan.game import SubGame, objective_for, split_games
+from services.floorplan.game import SubGame, fit_proposals, objective_for, split_games
 from services.floorplan.levels import floor_and_ceiling, storey_mask
 from services.floorplan.metric import ClassicalMetric, SceneMetric
 from services.floorplan.plan import FloorPlan, Room
@@ -60,7 +59,7 @@ class FloorplanOptions:
     ``min_group_iterations``); ``seconds``: wall-clock budget of the search; ``grouping``:
     ``"overlap"`` (independent sub-games) or ``"joint"`` (one tree, as the paper);
     ``refine_steps``: Adam steps per leaf visit, ``learning_rate`` in pixels, ``final_refine_steps``
-    on the read-out solution; ``up_axis``: the point cloud's up axis (default z); ``units``: the
+    on the read-out solution, ``fit_steps`` on each proposal alone before the search (warm start); ``up_axis``: the point cloud's up axis (default z); ``units``: the
     point cloud's length unit; ``map_yaml``: a ROS map.yaml for an image input; ``input_kind``:
     force "pointcloud" | "density" | "occupancy"; ``segmenter``/``metric``: learned replacements."""
 
@@ -76,9 +75,10 @@ class FloorplanOptions:
     map_yaml: Path | None = None
     input_kind: str | None = None
     grouping: str = "overlap"
-    refine_steps: int = 2
+    refine_steps: int = 1
     learning_rate: float = 0.25
-    final_refine_steps: int = 30
+    final_refine_steps: int = 10
+    fit_steps: int = 10
     min_group_iterations: int = 8
     segmenter: Segmenter | None = None
     metric: SceneMetric | None = None
@@ -320,11 +320,7 @@ def run_floorplan(
     t = time.perf_counter()
     report(Progress("postprocess", 0.95, "cleaning polygons"))
     metric = ClassicalMetric(evidence)
-    h, w = evidence.shape
-    masks = np.zeros((len(selected), h, w), np.uint8)
-    for k, (rings, _) in enumerate(selected):
-        cv2.fillPoly(masks[k], [np.round(r).astype(np.int32) for r in rings], 1)
-    room_scores = metric.room_scores(masks) if len(selected) else []
+    room_scores = metric.room_scores([rings for rings, _ in selected])
     cleaned = postprocess([r for r, _ in selected], room_scores, transform)
     plan_rooms = [
         Room(poly, score=round(room_scores[i], 4), properties={"segment": int(selected[i][1])}) for poly, i in cleaned
@@ -342,10 +338,14 @@ def _select(evidence, segments, proposals, options, stats, report, cancelled):
     device = torch.device(options.device) if options.device else default_device()
     density = torch.as_tensor(evidence.density, dtype=torch.float32, device=device)
     metric = options.metric or ClassicalMetric(evidence, device=device)
-    games = split_games(segments, proposals, evidence.shape, options.grouping, device=device)
-    stats["groups"] = len(games)
     search = options.search and options.method in ("mcts", "full")
     refine = options.refine and options.method == "full"
+    if refine and options.fit_steps:
+        t = time.perf_counter()
+        proposals = fit_proposals(proposals, segments, density, metric, options.fit_steps, options.learning_rate)
+        stats["fit_s"] = round(time.perf_counter() - t, 4)
+    games = split_games(segments, proposals, evidence.shape, options.grouping, device=device)
+    stats["groups"] = len(games)
     budgets = _budgets(games, options.iterations, options.min_group_iterations) if games else []
     seconds = options.seconds
     deadline = None if seconds is None else time.perf_counter() + seconds
@@ -410,6 +410,7 @@ def _metadata(options: FloorplanOptions, transform: PixelTransform, score: float
         "refine_steps": options.refine_steps,
         "learning_rate": options.learning_rate,
         "final_refine_steps": options.final_refine_steps,
+        "fit_steps": options.fit_steps,
         "metric": type(options.metric).__name__ if options.metric else "ClassicalMetric",
         "segmenter": type(options.segmenter).__name__ if options.segmenter else "ClassicalSegmenter",
     }

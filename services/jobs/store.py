@@ -21,6 +21,7 @@ from typing import Any
 from sqlalchemy import Engine, and_, case, func, or_, select, update
 from sqlalchemy.exc import IntegrityError, OperationalError, ProgrammingError
 from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.pool import NullPool, StaticPool
 
 from services.errors import MonteScanError
 from services.jobs.db import make_engine
@@ -97,6 +98,12 @@ class JobStore:
 
     @classmethod
     def from_url(cls, url: str) -> JobStore:
+        """A store on ``url``. SQLite files get a fresh connection per session (NullPool): the API and
+        the workers are separate processes and no connection may keep serving an old snapshot."""
+        if url in ("sqlite://", "sqlite:///:memory:"):
+            return cls(make_engine(url, poolclass=StaticPool))
+        if url.startswith("sqlite"):
+            return cls(make_engine(url, poolclass=NullPool))
         return cls(make_engine(url))
 
     def create_schema(self) -> None:

@@ -18,6 +18,7 @@ import shapely
 from shapely.geometry import LineString, MultiPolygon, Point, Polygon, box
 from shapely.strtree import STRtree
 
+from services.errors import InputError
 from services.floorplan.plan import FloorPlan, Room
 from services.sim import shapes
 from services.sim.shapes import MITRE, clean
@@ -172,7 +173,7 @@ def _storey(spec: PlanSpec, family: str, rng: np.random.Generator, footprint, re
         storey.wall_interior_m, storey.wall_exterior_m = t_int, t_ext
         add_openings(storey, spec, rng)
         return storey, outline
-    raise RuntimeError(f"could not generate a valid {family} storey in 40 attempts")
+    raise InputError(f"no valid {family} storey with {spec.rooms} rooms in 40 attempts: the plan spec is infeasible")
 
 
 def _footprint(spec: PlanSpec, family: str, n_rooms: int, rng: np.random.Generator, real_data) -> Polygon:

@@ -17,7 +17,7 @@ import numpy as np
 from shapely import affinity
 from shapely.geometry import LineString, MultiPolygon, Polygon, box
 from shapely.geometry.polygon import orient
-from shapely.ops import split, unary_union
+from shapely.ops import split
 
 MITRE = {"join_style": "mitre", "mitre_limit": 10.0}
 
@@ -122,10 +122,6 @@ def transform_plan_geometry(geometry, angle_deg: float, offset: tuple[float, flo
     """Rotate about the origin by ``angle_deg`` then translate by ``offset`` (metres)."""
     rotated = affinity.rotate(geometry, angle_deg, origin=(0.0, 0.0))
     return affinity.translate(rotated, offset[0], offset[1])
-
-
-def union(geometries) -> Polygon | MultiPolygon:
-    return unary_union(list(geometries))
 
 
 @lru_cache(maxsize=2)

@@ -137,14 +137,15 @@ def test_float32_default_and_device_follows_input() -> None:
 
 
 def test_index_image_and_coverage() -> None:
-    sq = [torch.tensor([[1.6, 1.6], [10.4, 1.6], [10.4, 10.4], [1.6, 10.4]]) + torch.tensor([dx, 0.0]) for dx in (0, 12)]
-    boxes = rasterize_boxes([[s] for s in sq], 14, 26)
+    base = torch.tensor([[1.6, 1.6], [10.4, 1.6], [10.4, 10.4], [1.6, 10.4]])
+    sq = [base + torch.tensor([dx, 0.0]) for dx in (0, 12)]
+    boxes = rasterize_boxes([[s] for s in sq], 14, 30)
     dense = boxes.dense()
     f = index_image(boxes)
     assert torch.allclose(f, index_image(dense)) and torch.allclose(coverage(boxes), coverage(dense))
     assert f[6, 6] == pytest.approx(1.0, abs=0.05) and f[6, 18] == pytest.approx(2.0, abs=0.1)
-    assert coverage(boxes)[6, 18] == pytest.approx(1.0, abs=0.05) and f[6, 24] == 0
-    assert torch.allclose(index_image(boxes, order=[5, 7])[6, 18], torch.tensor(7.0), atol=0.1)
+    assert coverage(boxes)[6, 18] == pytest.approx(1.0, abs=0.05) and f[6, 28] == 0
+    assert index_image(boxes, order=[5, 7])[6, 18].item() == pytest.approx(7 * coverage(boxes)[6, 18].item())
 
 
 def test_large_map_stays_in_box_memory() -> None:
@@ -193,3 +194,12 @@ def test_bad_input_is_rejected() -> None:
         rasterize([[torch.zeros(3, 2)]], 100_000, 100_000)
     with pytest.raises(InputError):
         rasterize([], 8, 8)
+
+
+def test_polygon_crossing_the_image_border() -> None:
+    pts = torch.tensor([[-6.3, 4.2], [20.5, -3.7], [26.2, 18.4], [3.1, 22.6]], dtype=torch.float64)
+    fast = rasterize([[pts]], 16, 20, pad=40)[0]
+    full = rasterize_full([[pts]], 16, 20)[0]
+    assert torch.allclose(fast, full, atol=1e-10)
+    outside = rasterize([[pts + 100.0]], 16, 20)[0]
+    assert outside.abs().max() < 1e-3

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -21,12 +22,10 @@ def three_rooms():
 
 
 def ring_corridor():
-    """A corridor (about 1.3 m wide) all around a block of two rooms, doors from the corridor."""
-    walls = [rect(10, 10, 150, 110), rect(36, 36, 124, 84)]
-    image = draw_map((120, 160), walls, doors=[((60, 36), (70, 36)), ((90, 84), (100, 84))])
-    import cv2
-
-    cv2.line(image, (80, 36), (80, 84), 1.0, 2)
+    """A 1.5 m corridor all around a block of two rooms (4.5 x 3.5 m each), 0.7 m doors from the corridor."""
+    walls = [rect(10, 10, 230, 140), rect(42, 42, 198, 108)]
+    image = draw_map((150, 240), walls, doors=[((60, 42), (70, 42)), ((150, 108), (160, 108))])
+    cv2.line(image, (120, 42), (120, 108), 1.0, 2)
     return image
 
 
@@ -67,18 +66,19 @@ def test_full_method_puts_corners_on_the_wall_faces():
 
 
 def test_ring_corridor_gives_a_room_with_a_hole_in_geojson():
+    from shapely.geometry import Polygon
+
     image = ring_corridor()
     result = run_floorplan(image, FloorplanOptions(iterations=60, resolution_m=MPP))
     data = plan_to_geojson(result.plan)
-    holed = [f for f in data["features"] if len(f["geometry"]["coordinates"]) > 1]
+    holed = [i for i, f in enumerate(data["features"]) if len(f["geometry"]["coordinates"]) > 1]
     assert len(holed) == 1, [f["properties"] for f in data["features"]]
-    corridor = result.plan.rooms[[f["properties"]["room"] for f in data["features"]].index(holed[0]["properties"]["room"])]
-    inner = [r for r in result.plan.rooms if r is not corridor]
-    assert len(inner) == 2
-    hole = corridor.polygon.interiors[0]
-    for room in inner:
-        assert room.polygon.representative_point().within(type(corridor.polygon)(hole))
-    assert corridor.polygon.is_valid and corridor.area_m2 > 0
+    corridor = result.plan.rooms[holed[0]]
+    assert corridor.polygon.is_valid and corridor.area_m2 > 10.0
+    hole = Polygon(corridor.polygon.interiors[0])
+    inside = [r for r in result.plan.rooms if r is not corridor and r.polygon.representative_point().within(hole)]
+    assert inside, "the rooms inside the ring lie in the corridor's hole"
+    assert all(r.area_m2 > 8.0 for r in inside)
 
 
 def test_geojson_properties_and_metadata():

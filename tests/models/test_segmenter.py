@@ -60,3 +60,16 @@ def test_shipped_segmenter_finds_rooms_of_a_drawn_plan(scenes):
     scene = scenes[0]
     masks = segment_instances(scene.density, network=load_segmenter("cpu"))
     assert masks and all(m.shape == scene.density.shape and m.dtype == bool for m in masks)
+
+
+def test_learned_segmenter_fits_the_pipeline_interface(tmp_path, scenes):
+    from models.segmenter import LearnedSegmenter
+    from services.floorplan.evidence import compute_evidence
+    from services.floorplan.segments import Segment
+
+    path = tmp_path / "segmenter.pt"
+    torch.manual_seed(0)
+    save_segmenter(RoomSegmenter(width=4, levels=2), {}, path, metres_per_pixel=0.06)
+    scene = scenes[0]
+    segments = LearnedSegmenter(device="cpu", path=path, min_area_m2=0.01)(compute_evidence(scene.density, 0.06))
+    assert all(isinstance(s, Segment) and s.mask.shape == scene.density.shape for s in segments)

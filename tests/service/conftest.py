@@ -45,7 +45,7 @@ FAST = {
 }
 
 
-def box_room_points(width: float = 4.0, depth: float = 3.0, height: float = 2.5, n: int = 6000, seed: int = 0):
+def box_room_points(width: float = 4.0, depth: float = 3.0, height: float = 2.5, n: int = 12000, seed: int = 0):
     """(2N, 3) points of one box room: four walls (N), floor and ceiling (N/2 each), metres, z up."""
     rng = np.random.default_rng(seed)
     side = rng.integers(0, 4, n)

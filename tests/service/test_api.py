@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import re
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -288,3 +291,54 @@ def test_openapi_yaml_matches_the_app() -> None:
         spec["paths"]
     )
     assert {"job.succeeded", "job.failed", "job.canceled"} <= set(spec["webhooks"])
+
+
+def test_keys_command_creates_lists_and_revokes(embedded: Backend) -> None:
+    def keys(*argv: str) -> str:
+        out = subprocess.run([sys.executable, "-m", "cli.main", "keys", *argv], env=embedded.env, cwd=ROOT,
+                             capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        return out.stdout
+
+    created = keys("create", "--name", "ci robot")
+    token = re.search(r"api key:\s+(msk_\S+)", created).group(1)
+    key_id = re.search(r"key id:\s+(\S+)", created).group(1)
+    assert "whsec_" in created
+    store = embedded.store()
+    assert store.authenticate(token).id == key_id
+    assert token.split("_", 2)[2] not in (
+        Path(embedded.values["storage_dir"]) / "montescan.sqlite3"
+    ).read_bytes().decode("latin-1")  # only a hash is stored
+    assert "ci robot" in keys("list")
+    keys("revoke", key_id)
+    assert store.authenticate(token) is None
+
+
+def test_celery_app_is_configured_for_reliability(embedded: Backend) -> None:
+    from workers.app import make_celery, queue_name
+
+    settings = embedded.settings(job_time_limit_s=600, broker_url="redis://127.0.0.1:6379/15", queue_prefix="p.")
+    conf = make_celery(settings).conf
+    assert conf.task_acks_late and conf.task_reject_on_worker_lost and conf.worker_prefetch_multiplier == 1
+    assert conf.task_soft_time_limit < conf.task_time_limit == 600
+    assert conf.broker_transport_options["visibility_timeout"] > conf.task_time_limit
+    assert {q.name for q in conf.task_queues} == {"p.floorplan", "p.layout"}
+    assert queue_name(settings, "layout") == "p.layout"
+    assert conf.task_ignore_result  # job state lives in the database
+
+
+def test_request_bodies_over_the_limit_are_413_problems(embedded: Backend) -> None:
+    api = Api(embedded, max_upload_bytes=1000)  # body limit: the upload limit plus 1 MiB of form overhead
+    declared = post_scan(api, api.token_a, b"ply\n" + b"x" * (3 << 20))
+    assert "larger than the limit" in assert_problem(declared, 413)["detail"]
+
+    async def chunks():  # no Content-Length: the limit applies while the body streams in
+        yield b'--b\r\nContent-Disposition: form-data; name="file"; filename="a.ply"\r\n\r\nply\n'
+        for _ in range(30):
+            yield b"y" * 100_000
+        yield b"\r\n--b--\r\n"
+
+    streamed = call(api, "POST", "/floorplan", api.token_a, content=chunks(),
+                    headers={"content-type": "multipart/form-data; boundary=b"})  # fmt: skip
+    assert "larger than the limit" in assert_problem(streamed, 413)["detail"]
+    assert api.published == []

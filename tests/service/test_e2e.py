@@ -16,10 +16,12 @@ from pathlib import Path
 import httpx
 import pytest
 from shapely.geometry import shape
+from standardwebhooks.webhooks import Webhook
 
 from tests.conftest import ROOT
 from tests.service.conftest import REAL_PIPELINE, Backend, submit, wait_for
 from tests.service.standin import completed_runs
+from tests.service.test_webhooks import Receiver
 
 QUICK = {"method": "mcts", "iterations": 5, "seconds": 5}  # MCTS on a tiny scan, few iterations
 QUICKEST = {"method": "classical"}  # the 50-job load test: the pipeline without search
@@ -82,6 +84,30 @@ def test_end_to_end_embedded_defaults(embedded: Backend, api_server, workers, ti
     assert embedded.settings().resolved_broker_url() == "filesystem://"
     assert embedded.settings().resolved_database_url().startswith("sqlite:///")
     run_end_to_end(embedded, api_server, workers, tiny_scan)
+
+
+@pytest.mark.slow
+def test_worker_delivers_signed_webhook(embedded: Backend, api_server, workers, tiny_scan: Path) -> None:
+    receiver = Receiver(failures=1)
+    try:
+        store = embedded.store()
+        key, token = store.create_key("hooks")
+        server = api_server(embedded)
+        workers.start(Backend(embedded.name, {**embedded.values, "public_url": server.url}), standin=True)
+        with client_for(server.url, token) as client:
+            response = submit(client, tiny_scan, iterations=5, callback_url=receiver.url)
+            job_id = response.json()["id"]
+            assert wait_for(client, job_id, 60)["status"] == "succeeded"
+            deadline = time.monotonic() + 20
+            while len(receiver.requests) < 2 and time.monotonic() < deadline:  # first attempt fails, then a retry
+                time.sleep(0.1)
+            log = client.get(f"/jobs/{job_id}/webhooks").json()["items"]
+        assert len(receiver.requests) == 2, workers.logs()
+        payload = Webhook(key.webhook_secret).verify(receiver.requests[-1]["body"], receiver.requests[-1]["headers"])
+        assert payload["type"] == "job.succeeded" and payload["data"]["links"]["result"].startswith(server.url)
+        assert log[0]["event"] == "job.succeeded" and [a["status_code"] for a in log[0]["attempts"]][:1] == [500]
+    finally:
+        receiver.close()
 
 
 @pytest.mark.slow
