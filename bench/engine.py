@@ -133,23 +133,34 @@ def random_search(toy, evaluations: int, seed: int) -> tuple[float, int]:
     return best, at
 
 
+#: Search variants compared in the table: the paper's defaults and an option mix.
+VARIANTS = {
+    "mcts": {},
+    "mcts-paper": {"rollout_policy": "random", "neighbourhood_fraction": 0.0},
+    "mcts-no-neighbourhood": {"neighbourhood_fraction": 0.0},
+}
+
+
 def bench_search(games: int) -> dict:
-    rows = {"mcts": [], "greedy": [], "random": []}
+    rows: dict[str, list] = {name: [] for name in (*VARIANTS, "greedy", "random")}
     mcts_time = 0.0
     for seed in range(games):
         toy = make_toy_game(seed)
         opt = brute_force(toy)
-        start = time.perf_counter()
-        result = mcts(toy.game, ToyObjective(toy.unary, toy.pair), SearchConfig(iterations=500, seed=seed))
-        mcts_time += time.perf_counter() - start
-        trace = result.stats.score_trace
-        first = next((i + 1 for i, s in enumerate(trace) if s >= result.score - 1e-12), len(trace))
-        rows["mcts"].append((abs(result.score - opt) < 1e-9, first, result.stats.evaluations))
+        for name, options in VARIANTS.items():
+            start = time.perf_counter()
+            config = SearchConfig(iterations=500, seed=seed, **options)
+            result = mcts(toy.game, ToyObjective(toy.unary, toy.pair), config)
+            if name == "mcts":
+                mcts_time += time.perf_counter() - start
+            trace = result.stats.score_trace
+            first = next((i + 1 for i, s in enumerate(trace) if s >= result.score - 1e-12), len(trace))
+            rows[name].append((abs(result.score - opt) < 1e-9, first, result.stats.evaluations))
         score, evals = greedy(toy)
         rows["greedy"].append((abs(score - opt) < 1e-9, evals, evals))
         score, at = random_search(toy, 500, seed)
         rows["random"].append((abs(score - opt) < 1e-9, at, 500))
-    out = {}
+    out: dict = {}
     for name, r in rows.items():
         out[name] = {
             "optimum_rate": sum(x[0] for x in r) / len(r),
@@ -158,6 +169,7 @@ def bench_search(games: int) -> dict:
         }
     out["mcts"]["ms_per_iteration"] = mcts_time / (500 * games) * 1000.0
     out["games"] = games
+    out["variants"] = VARIANTS
     return out
 
 
@@ -227,11 +239,11 @@ def main() -> None:
     )
     search = bench_search(args.games)
     print(f"\nSearch on {args.games} seeded toy games (6-8 levels, 3-4 proposals + empty), N = 500")
-    print(f"  {'method':8s} {'optimum rate':>12s} {'evals to best':>14s} {'evals':>8s}")
-    for name in ("mcts", "greedy", "random"):
+    print(f"  {'method':22s} {'optimum rate':>12s} {'evals to best':>14s} {'evals':>8s}")
+    for name in (*VARIANTS, "greedy", "random"):
         r = search[name]
         rate, to_best, evals = r["optimum_rate"], r["mean_evaluations_to_best"], r["mean_evaluations"]
-        print(f"  {name:8s} {rate:12.2f} {to_best:14.1f} {evals:8.1f}")
+        print(f"  {name:22s} {rate:12.2f} {to_best:14.1f} {evals:8.1f}")
     print(f"  MCTS loop: {search['mcts']['ms_per_iteration']:.3f} ms per iteration (toy objective)")
     refined = bench_refined_search(args.refine_steps)
     print("\nSearch with refinement: 12-room 256x256 coverage game, N = 500")

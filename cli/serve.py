@@ -18,9 +18,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def _die_with_parent() -> None:
+    """In the worker child (Linux): receive SIGTERM when ``serve`` dies, so no worker is orphaned."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def _start_worker(concurrency: int, env: dict[str, str]) -> subprocess.Popen[bytes]:
     command = [sys.executable, "-m", "cli.main", "worker", "--queues", "floorplan,layout"]
-    return subprocess.Popen([*command, "--concurrency", str(concurrency), "--loglevel", "warning"], env=env)
+    argv = [*command, "--concurrency", str(concurrency), "--loglevel", "warning"]
+    preexec = _die_with_parent if sys.platform.startswith("linux") else None
+    return subprocess.Popen(argv, env=env, preexec_fn=preexec)  # preexec only calls prctl
 
 
 def _stop(process: subprocess.Popen[bytes]) -> None:
@@ -70,6 +82,8 @@ def run(args: argparse.Namespace) -> int:
         print("API keys are required (montescan keys create)", flush=True)
     if worker is not None:
         print(f"worker started (pid {worker.pid}, concurrency {args.concurrency})", flush=True)
+    # uvicorn re-raises SIGTERM after its graceful shutdown; make that an exit that runs the finally below.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     try:
         uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
     finally:

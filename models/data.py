@@ -260,9 +260,10 @@ def label_image(masks: np.ndarray) -> np.ndarray:
     return labels
 
 
-def segmenter_targets(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Room labels (H, W) -> (interior, boundary) float32 maps: room pixels, and the 3-px band where labels change."""
-    kernel = np.ones((3, 3), np.uint8)
+def segmenter_targets(labels: np.ndarray, band: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """Room labels (H, W) -> (interior, boundary) float32 maps: room pixels, and the room pixels within
+    ``band // 2`` px of a label change (a room's outline, also across door openings)."""
+    kernel = np.ones((band, band), np.uint8)
     lab = labels.astype(np.float32)
     changes = cv2.dilate(lab, kernel) != cv2.erode(lab, kernel)
     interior = labels > 0

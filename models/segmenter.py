@@ -27,6 +27,7 @@ from services.errors import InputError, ModelError
 
 WEIGHTS = Path(__file__).resolve().parent / "weights" / "segmenter.pt"
 THRESHOLDS = (0.2, 0.4, 0.6, 0.8)
+EROSIONS_M = (0.0, 0.2, 0.4)  # seed erosions: separate rooms joined by openings narrower than twice these
 MAX_PIXELS = 16_000_000
 
 
@@ -204,11 +205,15 @@ def segment_instances(
     network: RoomSegmenter | None = None,
     metres_per_pixel: float | None = None,
     min_area_px: int = 30,
-    erosions_px: Sequence[float] = (0.0,),
+    erosions_m: Sequence[float] = EROSIONS_M,
 ) -> list[np.ndarray]:
-    """Room segments of a density map (H, W): list of (H, W) bool masks over all ``thresholds`` (see module doc)."""
+    """Room segments of a density map (H, W): list of (H, W) bool masks over all ``thresholds`` and seed
+    erosions (metres; converted with ``metres_per_pixel``, else with the network's training resolution)."""
+    network = network if network is not None else load_segmenter()
     interior, boundary = predict_maps(density, network, metres_per_pixel)
-    return instances_from_maps(interior, boundary, thresholds, min_area_px, erosions_px=erosions_px)
+    mpp = metres_per_pixel or getattr(network, "metres_per_pixel", None) or 0.07
+    erosions = [e / mpp for e in erosions_m]
+    return instances_from_maps(interior, boundary, thresholds, min_area_px, erosions_px=erosions)
 
 
 class LearnedSegmenter:
@@ -221,8 +226,10 @@ class LearnedSegmenter:
         min_area_m2: float = 0.6,
         device: torch.device | str | None = None,
         path: Path | None = None,
+        erosions_m: Sequence[float] = EROSIONS_M,
     ) -> None:
         self.thresholds = tuple(thresholds)
+        self.erosions_m = tuple(erosions_m)
         self.min_area_m2 = min_area_m2
         self.device = device
         self.path = path
@@ -233,6 +240,8 @@ class LearnedSegmenter:
         mpp = evidence.metres_per_pixel
         network = load_segmenter(self.device, self.path)
         interior, boundary = predict_maps(evidence.density, network, mpp)
-        masks = instances_from_maps(interior, boundary, self.thresholds, max(1, int(self.min_area_m2 / mpp**2)))
+        erosions = [e / mpp for e in self.erosions_m]
+        min_area = max(1, int(self.min_area_m2 / mpp**2))
+        masks = instances_from_maps(interior, boundary, self.thresholds, min_area, erosions_px=erosions)
         segments = [Segment(mask, source="unet") for mask in masks]
         return dedupe(merge_overlapping(segments))

@@ -34,7 +34,7 @@ class MetricTrainConfig:
     val_preset: str = "s3d-like"
     train_scenes: int = 320
     val_scenes: int = 40
-    steps: int = 800
+    steps: int = 1100
     batch_size: int = 8
     lr: float = 1e-3
     width: int = 12

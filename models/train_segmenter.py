@@ -20,7 +20,7 @@ import torch.nn.functional as nnf
 
 from models import data
 from models.scenes import Scene, occupancy_like
-from models.segmenter import THRESHOLDS, WEIGHTS, RoomSegmenter, instances_from_maps, predict_maps
+from models.segmenter import EROSIONS_M, THRESHOLDS, WEIGHTS, RoomSegmenter, instances_from_maps, predict_maps
 
 ProgressFn = Callable[[int, int, dict], None]
 MATCH_IOU = 0.7
@@ -35,7 +35,7 @@ class SegmenterTrainConfig:
     val_preset: str = "s3d-like"
     train_scenes: int = 320
     val_scenes: int = 40
-    steps: int = 800
+    steps: int = 1000
     batch_size: int = 8
     crop: int = 96
     lr: float = 1e-3
@@ -82,7 +82,8 @@ def evaluate_segmenter(
     found = rooms = matched = segments = 0
     for scene in scenes:
         interior, boundary = predict_maps(scene.density, network)
-        masks = instances_from_maps(interior, boundary, thresholds)
+        erosions = [e / scene.metres_per_pixel for e in EROSIONS_M]
+        masks = instances_from_maps(interior, boundary, thresholds, erosions_px=erosions)
         f, m, n = proposal_scores(masks, scene.masks)
         found, matched, segments, rooms = found + f, matched + m, segments + n, rooms + len(scene.masks)
     return {

@@ -3,23 +3,38 @@
 One iteration:
 
 1. *Selection*: from the root, descend through fully expanded nodes by UCB
-   ``Q(child) + c(t) * sqrt(2 ln N(parent) / n(child))``. ``Q`` is the child's best backed-up score
-   (max backup), normalised to [0, 1] by the running min/max of all scores seen so far, so the
-   exploration weight means the same whatever the objective's scale. ``c(t)`` decays linearly
-   from ``exploration`` to ``exploration * (1 - exploration_decay)`` over the budget.
+   ``Q(child) + c(t) * sqrt(2 ln N(parent) / n(child))``. ``Q`` is the child's best backed-up
+   score (max backup; ``mean_weight`` blends in the mean). Scores have an arbitrary scale, so
+   ``Q`` is normalised to [0, 1] by the running min and max of all scores seen so far in this
+   search: ``(Q - min) / (max - min)`` (0 while all scores are equal). The exploration weight
+   therefore means the same for every objective; ``c(t)`` decays linearly from ``exploration``
+   to ``exploration * (1 - exploration_decay)`` over the budget (iterations or seconds).
 2. *Expansion*: at the first node with an untried move, take a random untried move.
-3. *Simulation*: random legal moves until the game ends; the path is kept in the tree (as in
-   MonteScene), so every node remembers the best complete solution seen through it.
+3. *Simulation*: legal moves until the game ends; the path is kept in the tree (as in
+   MonteScene), so every node remembers the best complete solution seen through it. The paper
+   simulates uniformly (``rollout_policy="random"``); the default ``"mast"`` (Move-Average
+   Sampling Technique) takes, with probability 1 - ``mast_epsilon``, the move whose solutions
+   scored best on average so far, which matters because a proposal's worth depends little on the
+   levels above it, while uniform rollouts leave every level below the third nearly random.
 4. *Evaluation*: score = -L(P) of the selected set. With refinement (``refine_steps`` = K > 0)
-   the solution first takes K Adam steps on its own parameter copies; a later visit continues
-   from them. Scores are cached by the *set* of selected proposals (order-free).
+   the solution first takes K Adam steps on its own parameter copies (fresh Adam per solution);
+   a later visit continues from them. Scores are cached by the *set* of selected proposals
+   (order-free): a set is scored again only while its refinement is still improving.
 5. *Back-up*: every node on the path takes the max of its score and the new one.
 
 A leaf is *exhausted* once its score cannot change (no refinement, or refinement converged); a
 node is exhausted when all its moves are tried and exhausted. Selection skips exhausted children
 and the search stops early when the root is exhausted (no crash, no dead end).
 
-Final read-out: descend by best score to a leaf, then ``final_refine_steps`` more Adam steps.
+Neighbourhood phase (not in the paper): in the last ``neighbourhood_fraction`` of the budget an
+iteration follows a prescribed path instead of UCB: the incumbent with one level changed (another
+proposal or the empty move), then the same around the next-best solutions found (up to
+``neighbourhood_centres``); once all are scored it falls back to plain iterations. These paths go
+through the same tree, cache, refinement and back-up. On the seeded toy games this lifts the
+optimum-found rate at N = 500 from 0.58 to 0.95 (``bench/engine.py``).
+
+Final read-out: descend by best score to a leaf, then ``final_refine_steps`` more Adam steps
+from that solution's best parameters (kept only if they score at least as well).
 """
 
 from __future__ import annotations
@@ -27,7 +42,7 @@ from __future__ import annotations
 import math
 import random
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import torch
@@ -54,6 +69,10 @@ class SearchConfig:
     ``refine_tolerance``: a refined leaf is converged when one
     visit improves its loss by less than this (relative), and is then scored from the cache.
     ``return_on_cancel``: return the best so far instead of raising Cancelled.
+    ``rollout_policy``: "random" (the paper) or "mast" (see the module docstring), with
+    ``mast_epsilon`` the share of uniform moves; ``neighbourhood_fraction`` of the budget (by
+    iterations or seconds) at the end runs the neighbourhood phase around up to
+    ``neighbourhood_centres`` best solutions (0 disables it).
     """
 
     iterations: int = 500
@@ -67,6 +86,10 @@ class SearchConfig:
     rollout_incumbent: float = 0.0
     share_refined: bool = False
     mean_weight: float = 0.0
+    rollout_policy: str = "mast"
+    mast_epsilon: float = 0.3
+    neighbourhood_fraction: float = 0.6
+    neighbourhood_centres: int = 50
     seed: int = 0
     return_on_cancel: bool = False
 
@@ -82,6 +105,10 @@ class SearchConfig:
             raise InputError(f"learning_rate must be > 0, got {self.learning_rate}")
         if not 0 <= self.rollout_incumbent <= 1:
             raise InputError(f"rollout_incumbent must be in [0, 1], got {self.rollout_incumbent}")
+        if self.rollout_policy not in ("random", "mast"):
+            raise InputError(f"rollout_policy must be 'random' or 'mast', got {self.rollout_policy!r}")
+        if not 0 <= self.mast_epsilon <= 1 or not 0 <= self.neighbourhood_fraction <= 1:
+            raise InputError("mast_epsilon and neighbourhood_fraction must be in [0, 1]")
         if not 0 <= self.mean_weight <= 1:
             raise InputError(f"mean_weight must be in [0, 1], got {self.mean_weight}")
         if self.exploration < 0 or not 0 <= self.exploration_decay <= 1:
@@ -156,6 +183,10 @@ class _Search:
         self.best = -math.inf
         self.incumbent: frozenset[int] = frozenset()
         self.shared: dict[int, tuple[float, list[torch.Tensor]]] = {}
+        self.move_stats: dict[tuple[int, int], list[float]] = {}
+        self._centre: frozenset[int] | None = None
+        self._centres_done: set[frozenset[int]] = set()
+        self._neighbours: Iterator[frozenset[int]] = iter(())
         self.root = self._new_node(game.initial_state())
 
     def _new_node(self, state: GameState) -> _Node:
@@ -184,7 +215,8 @@ class _Search:
         self.stats.evaluations += 1
         value = -float(loss)
         if math.isnan(value):
-            raise InputError("the objective returned NaN")
+            ids = [p.id for p in proposals]
+            raise InputError(f"the objective returned NaN for proposals {ids} (learning rate too high?)")
         return value
 
     def evaluate(self, state: GameState) -> tuple[float, bool]:
@@ -225,7 +257,7 @@ class _Search:
         return sol.score, not sol.converged
 
     # -- one iteration -------------------------------------------------------------------------
-    def iterate(self, c_t: float) -> None:
+    def iterate(self, c_t: float, target: frozenset[int] | None = None) -> None:
         rng = self.rng
         node = self.root
         path = [node]
@@ -234,7 +266,9 @@ class _Search:
             moves = node.moves if node.moves is not None else self._expand(node)
             if not moves:
                 break
-            if simulating:
+            if target is not None:
+                i = self._target_move(moves, target)
+            elif simulating:
                 i = self._simulate_move(node, moves)
             elif node.untried:
                 i = node.untried[rng.randrange(len(node.untried))]
@@ -251,6 +285,15 @@ class _Search:
         if score > self.best:
             self.best = score
             self.incumbent = frozenset(node.state.selected_ids)
+        if self.config.rollout_policy == "mast":
+            for parent, child in zip(path[:-1], path[1:], strict=True):
+                key = self._move_key(parent, child)
+                entry = self.move_stats.get(key)
+                if entry is None:
+                    self.move_stats[key] = [score, 1.0]
+                else:
+                    entry[0] += score
+                    entry[1] += 1.0
         for n in path:
             n.visits += 1
             n.total += score
@@ -264,11 +307,87 @@ class _Search:
             n.exhausted = True
             node = n
 
+    @staticmethod
+    def _target_move(moves: list[Move], target: frozenset[int]) -> int:
+        """The move towards the selected set ``target``: its proposal on this level, else empty."""
+        empty = len(moves) - 1
+        for i, m in enumerate(moves):
+            if m is None:
+                empty = i
+            elif m.id in target:
+                return i
+        return empty
+
+    def next_neighbour(self) -> frozenset[int] | None:
+        """The next unscored set one level away from a local centre: the incumbent first, then the
+        next-best solutions found (None: every centre tried is a local optimum)."""
+        if self.incumbent not in self._centres_done and self._centre != self.incumbent:
+            self._start_centre(self.incumbent)
+        while True:
+            for ids in self._neighbours:
+                mask = 0
+                for i in ids:
+                    mask |= 1 << self.game.index[i]
+                sol = self.cache.get(mask)
+                if sol is None or not (sol.converged or self.config.refine_steps == 0):
+                    return ids
+            if self._centre is not None:
+                self._centres_done.add(self._centre)
+            centre = self._next_centre()
+            if centre is None:
+                return None
+            self._start_centre(centre)
+
+    def _start_centre(self, centre: frozenset[int]) -> None:
+        self._centre = centre
+        self._neighbours = self._enumerate_neighbours(centre)
+
+    def _next_centre(self) -> frozenset[int] | None:
+        ranked = sorted(self.cache.items(), key=lambda kv: -kv[1].score)
+        for mask, _ in ranked[: self.config.neighbourhood_centres]:
+            ids = frozenset(self.game.proposals[k].id for k in range(mask.bit_length()) if mask >> k & 1)
+            if ids not in self._centres_done:
+                return ids
+        return None
+
+    def _enumerate_neighbours(self, selected: frozenset[int]) -> Iterator[frozenset[int]]:
+        game = self.game
+        chosen = {game.by_id[i].level: i for i in selected}
+        for level in game.levels:
+            current = chosen.get(level)
+            rest = selected - {current} if current is not None else selected
+            options: list[int | None] = [p.id for p in game.proposals if p.level == level and p.id != current]
+            if current is not None:
+                options.append(None)
+            for option in options:
+                ids = rest if option is None else rest | {option}
+                if game.compatible(sorted(ids)):
+                    yield ids
+
+    def _move_key(self, parent: _Node, child: _Node) -> tuple[int, int]:
+        """MAST key of the move parent -> child: (level, bit of the chosen proposal or 0 = empty)."""
+        level = self.game.current_level(parent.state)
+        new = child.state.selected & ~parent.state.selected
+        return (level, new)
+
+    def _mast_move(self, node: _Node, moves: list[Move], open_moves: list[int]) -> int:
+        """The open move with the best mean score of solutions containing it (untried first)."""
+        level = self.game.current_level(node.state)
+        best_i, best_v = -1, -math.inf
+        for i in open_moves:
+            m = moves[i]
+            bit = 0 if m is None else 1 << self.game.index[m.id]
+            entry = self.move_stats.get((level, bit))
+            v = math.inf if entry is None else entry[0] / entry[1]
+            if v > best_v:
+                best_i, best_v = i, v
+        return best_i
+
     def _simulate_move(self, node: _Node, moves: list[Move]) -> int:
         """Random simulation: uniform over moves whose subtree is not exhausted; with probability
         ``rollout_incumbent`` the move the best solution so far made here (or the empty move)."""
         rng = self.rng
-        if self.incumbent and rng.random() < self.config.rollout_incumbent:
+        if self.best > -math.inf and rng.random() < self.config.rollout_incumbent:
             empty = -1
             for i, m in enumerate(moves):
                 if m is None:
@@ -278,7 +397,11 @@ class _Search:
             if empty >= 0:
                 return empty
         open_moves = [i for i, ch in enumerate(node.children) if ch is None or not ch.exhausted]
-        return rng.choice(open_moves) if open_moves else rng.randrange(len(moves))
+        if not open_moves:
+            return rng.randrange(len(moves))
+        if self.config.rollout_policy == "mast" and rng.random() >= self.config.mast_epsilon:
+            return self._mast_move(node, moves, open_moves)
+        return rng.choice(open_moves)
 
     def _ucb(self, node: _Node, c_t: float) -> int:
         children = node.children
@@ -307,7 +430,7 @@ class _Search:
                 break
             node = max(created, key=lambda ch: ch.best)
         state = node.state
-        if node.moves is None or node.moves:  # not a leaf (only when no iteration ran): finish randomly
+        if node.moves is None or node.moves:  # not a leaf (no iteration ran): skip the remaining levels
             while True:
                 moves = self.game.legal_moves(state)
                 if not moves:
@@ -372,7 +495,8 @@ def mcts(
         frac = it / n_iter
         if deadline is not None:
             frac = max(frac, (now - start) / config.seconds)  # type: ignore[operator]
-        search.iterate(c0 * (1.0 - decay * frac))
+        target = search.next_neighbour() if frac >= 1.0 - config.neighbourhood_fraction else None
+        search.iterate(c0 * (1.0 - decay * frac), target)
         stats.iterations = it + 1
         stats.score_trace.append(search.best)
         if progress is not None:

@@ -31,7 +31,10 @@ class EvidenceConfig:
     height_bin_m: float = 0.1
     enclosure_closing_m: float = 0.5
     structural_wall_m: float = 2.0
-    wall_min_extent_m: float = 0.3
+    max_opening_m: float = 0.0  # > 0: bridge wall openings up to this width (virtual walls); off by default
+    virtual_wall: float = 0.5
+    wall_min_extent_m: float = 0.2
+    wall_closing_m: float = 0.08
 
 
 @dataclass
@@ -42,7 +45,8 @@ class Evidence:
     ``wall``: boolean wall pixels; ``free``: boolean free floor (scanned, not wall);
     ``interior``: ``free`` with small holes (furniture, clutter) filled, the area rooms should cover;
     ``footprint``: the scanned area; ``wall_soft``: blurred wall evidence in [0, 1] used to score
-    room boundaries.
+    room boundaries; ``virtual``: bridges across wall openings (doors, wide openings) between
+    collinear wall pieces, the room separations a person draws where there is no wall.
     """
 
     density: np.ndarray
@@ -52,6 +56,7 @@ class Evidence:
     footprint: np.ndarray
     wall_soft: np.ndarray
     metres_per_pixel: float
+    virtual: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -92,6 +97,43 @@ def long_walls(wall: np.ndarray, min_extent_px: float) -> np.ndarray:
     keep = diagonal >= min_extent_px
     keep[0] = False
     return keep[labels]
+
+
+def dominant_angle(wall: np.ndarray) -> float:
+    """The walls' dominant direction modulo 90 degrees (radians in [0, pi/2)), from the gradient
+    orientations of the blurred wall mask (weighted by gradient magnitude)."""
+    blurred = cv2.GaussianBlur(wall.astype(np.float32), (0, 0), 1.5)
+    gx = cv2.Sobel(blurred, cv2.CV_32F, 1, 0)
+    gy = cv2.Sobel(blurred, cv2.CV_32F, 0, 1)
+    mag = np.hypot(gx, gy)
+    if mag.sum() <= 0:
+        return 0.0
+    quad = 4.0 * np.arctan2(gy, gx)  # orientations modulo 90 degrees as an angle on the circle
+    mean = np.arctan2((mag * np.sin(quad)).sum(), (mag * np.cos(quad)).sum()) / 4.0
+    return float(mean % (np.pi / 2))
+
+
+def _line_kernel(length: int, angle: float) -> np.ndarray:
+    size = length | 1
+    kernel = np.zeros((size, size), np.uint8)
+    c = size // 2
+    dx, dy = np.cos(angle) * c, np.sin(angle) * c
+    cv2.line(kernel, (int(round(c - dx)), int(round(c - dy))), (int(round(c + dx)), int(round(c + dy))), 1, 1)
+    return kernel
+
+
+def bridge_openings(wall: np.ndarray, max_gap_px: float) -> np.ndarray:
+    """Virtual walls: gaps of up to ``max_gap_px`` between collinear wall pieces, closed along the two
+    dominant wall directions (a closing with line kernels); returns the bridging pixels only."""
+    if not wall.any():
+        return np.zeros_like(wall, dtype=bool)
+    theta = dominant_angle(wall)
+    length = max(3, int(round(max_gap_px)) + 2)
+    src = wall.astype(np.uint8)
+    bridged = np.zeros_like(src)
+    for angle in (theta, theta + np.pi / 2):
+        bridged |= cv2.morphologyEx(src, cv2.MORPH_CLOSE, _line_kernel(length, angle))
+    return (bridged > 0) & ~wall
 
 
 def wall_threshold(density: np.ndarray) -> float:
@@ -162,6 +204,8 @@ def compute_evidence(
     elif wall_extent is not None:
         extent = np.asarray(wall_extent, dtype=np.float64)
         wall = extent * config.height_bin_m >= config.wall_min_extent_m
+        # Far walls are sampled sparsely (dotted lines): close gaps of a pixel or two.
+        wall = cv2.morphologyEx(wall.astype(np.uint8), cv2.MORPH_CLOSE, _disk(config.wall_closing_m / mpp)) > 0
         footprint = scanned_footprint(image, mpp, config) | enclosed_by(wall, config.enclosure_closing_m / mpp)
         free = footprint & ~wall
         full = max(float(np.quantile(extent[wall], config.wall_quantile)) if wall.any() else 1.0, 1.0)
@@ -182,7 +226,10 @@ def compute_evidence(
     free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_OPEN, _disk(0.5)).astype(bool)
     structural = long_walls(wall, config.structural_wall_m / mpp)
     interior = fill_small_holes(free, filled_px) & ~structural
+    virtual = bridge_openings(structural, config.max_opening_m / mpp) & interior if config.max_opening_m > 0 else None
     wall_soft = np.maximum(density, wall.astype(np.float64))
+    if virtual is not None:
+        wall_soft = np.maximum(wall_soft, config.virtual_wall * virtual)
     sigma = max(config.wall_blur_m / mpp, 0.5)
     wall_soft = cv2.GaussianBlur(wall_soft, (0, 0), sigma)
     wall_soft = wall_soft / max(float(wall_soft.max()), 1e-12)
@@ -194,4 +241,5 @@ def compute_evidence(
         footprint=footprint,
         wall_soft=wall_soft.astype(np.float32),
         metres_per_pixel=mpp,
+        virtual=virtual,
     )

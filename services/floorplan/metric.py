@@ -76,7 +76,10 @@ class ClassicalMetric:
         ev = self.evidence
         self._interior = torch.as_tensor(ev.interior, dtype=torch.float32, device=self.device)
         self._wall = torch.as_tensor(ev.wall_soft, dtype=torch.float32, device=self.device)
-        self._blocked_np = (ev.wall & ~ev.interior).astype(np.uint8)
+        blocked = ev.wall & ~ev.interior
+        if ev.virtual is not None:
+            blocked = blocked | ev.virtual
+        self._blocked_np = blocked.astype(np.uint8)
         self._blocked = torch.as_tensor(self._blocked_np, dtype=torch.float32, device=self.device)
 
     def crops(self, window: Window) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -54,14 +54,18 @@ PAPER_SIZE = 256
 
 @dataclass
 class FloorplanOptions:
-    """Settings of one run (see module doc). ``iterations``: MCTS budget N over the whole scene,
-    shared by the independent sub-games in proportion to their segment counts (each gets at least
-    ``min_group_iterations``); ``seconds``: wall-clock budget of the search; ``grouping``:
-    ``"overlap"`` (independent sub-games) or ``"joint"`` (one tree, as the paper);
-    ``refine_steps``: Adam steps per leaf visit, ``learning_rate`` in pixels, ``final_refine_steps``
-    on the read-out solution, ``fit_steps`` on each proposal alone before the search (warm start); ``up_axis``: the point cloud's up axis (default z); ``units``: the
-    point cloud's length unit; ``map_yaml``: a ROS map.yaml for an image input; ``input_kind``:
-    force "pointcloud" | "density" | "occupancy"; ``segmenter``/``metric``: learned replacements."""
+    """Settings of one run (see module doc).
+
+    ``iterations``: MCTS budget N over the whole scene, shared by the independent sub-games in
+    proportion to their segment counts (each gets at least ``min_group_iterations``); ``seconds``:
+    wall-clock budget of the search; ``grouping``: ``"overlap"`` (independent sub-games) or
+    ``"joint"`` (one tree, as the paper); ``refine_steps``: Adam steps per leaf visit,
+    ``learning_rate`` in pixels, ``final_refine_steps`` on the read-out solution, ``fit_steps`` on
+    each proposal alone before the search (warm start); ``up_axis``: the point cloud's up axis
+    (default: detected, else z); ``units``: the point cloud's length unit; ``map_yaml``: a ROS
+    map.yaml for an image input; ``input_kind``: force "pointcloud" | "density" | "occupancy";
+    ``segmenter``/``metric``: learned replacements of the classical ones; ``device``: torch device.
+    """
 
     iterations: int = 500
     seconds: float | None = None

@@ -107,10 +107,15 @@ class ClassicalSegmenter:
     max_filled_hole_m2: float = 3.0
     merge_overlap: float = 0.05
 
-    def partitions(self, evidence: Evidence) -> list[tuple[float, np.ndarray]]:
-        """One watershed label image (H, W) int per threshold; 0 = no room."""
-        mpp = evidence.metres_per_pixel
-        free = evidence.interior
+    def partitions(self, evidence: Evidence) -> list[tuple[str, np.ndarray]]:
+        """One watershed label image (H, W) int per threshold, of the free space as scanned and, when
+        the evidence has virtual walls, of the free space cut along them; 0 = no room."""
+        out = self._partitions(evidence.interior, evidence.metres_per_pixel, "")
+        if evidence.virtual is not None and evidence.virtual.any():
+            out += self._partitions(evidence.interior & ~evidence.virtual, evidence.metres_per_pixel, "bridged ")
+        return out
+
+    def _partitions(self, free: np.ndarray, mpp: float, tag: str) -> list[tuple[str, np.ndarray]]:
         dist = ndimage.distance_transform_edt(free) * mpp
         out = []
         for t in self.thresholds_m:
@@ -122,7 +127,7 @@ class ClassicalSegmenter:
             small[0] = False
             markers[small[markers]] = 0
             labels = watershed(-dist, markers, mask=free)
-            out.append((t, labels))
+            out.append((f"{tag}watershed@{t:g}m", labels))
         return out
 
     def __call__(self, evidence: Evidence) -> list[Segment]:
@@ -130,7 +135,7 @@ class ClassicalSegmenter:
         min_area = self.min_area_m2 / mpp**2
         hole_px = self.max_filled_hole_m2 / mpp**2
         segments: list[Segment] = []
-        for t, labels in self.partitions(evidence):
+        for t, labels in self.partitions(evidence):  # t: the partition's name
             for objects, index in zip(ndimage.find_objects(labels), range(1, labels.max() + 1), strict=False):
                 if objects is None:
                     continue
@@ -140,7 +145,7 @@ class ClassicalSegmenter:
                 mask = largest_component(mask)
                 mask = fill_small_holes(mask, hole_px)
                 if mask.sum() >= min_area:
-                    segments.append(Segment(mask, source=f"watershed@{t:g}m"))
+                    segments.append(Segment(mask, source=t))
         segments = dedupe(segments)
         return dedupe(merge_overlapping(segments, self.merge_overlap))
 

@@ -203,3 +203,11 @@ def test_polygon_crossing_the_image_border() -> None:
     assert torch.allclose(fast, full, atol=1e-10)
     outside = rasterize([[pts + 100.0]], 16, 20)[0]
     assert outside.abs().max() < 1e-3
+
+
+def test_vertices_on_pixel_centres_give_finite_gradients() -> None:
+    pts = torch.tensor([[2.0, 2.0], [10.0, 2.0], [10.0, 9.0], [2.0, 9.0]], requires_grad=True)
+    rasterize([[pts]], 12, 12).sum().backward()
+    assert pts.grad is not None and torch.isfinite(pts.grad).all()
+    # Symmetric square: growing it increases the area, so each vertex is pushed outwards.
+    assert (pts.grad * (pts.detach() - pts.detach().mean(0))).sum(1).gt(0).all()

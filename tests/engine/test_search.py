@@ -15,10 +15,11 @@ from services.engine.toy_games import ToyObjective, all_scores, make_toy_game
 from services.errors import Cancelled, InputError
 
 #: Shares of the 100 seeded toy games on which MCTS (N = 500, default config) must reach the
-#: brute-force optimum, and one of the TOP_K best legal selections. Measured: 0.58 and 0.95 (top 20
-#: of 2e4-4e5 selections). The issue's target of 0.95 for the exact optimum is NOT reached.
-OPTIMUM_RATE = 0.5
-TOP_K, TOP_K_RATE = 20, 0.9
+#: brute-force optimum (the issue's target), and one of the TOP_K best legal selections. Measured
+#: 0.95 here and 0.98 on games 2000-2099; the paper's plain search (uniform rollouts, no
+#: neighbourhood phase) reaches 0.58.
+OPTIMUM_RATE = 0.95
+TOP_K, TOP_K_RATE = 20, 0.98
 
 
 class RecordingObjective(ToyObjective):

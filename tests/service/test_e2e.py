@@ -3,6 +3,7 @@ broker) and production shape (PostgreSQL + Redis); killed workers; cancellation;
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -23,7 +24,7 @@ from tests.service.conftest import REAL_PIPELINE, Backend, submit, wait_for
 from tests.service.standin import completed_runs
 from tests.service.test_webhooks import Receiver
 
-QUICK = {"method": "mcts", "iterations": 5, "seconds": 5}  # MCTS on a tiny scan, few iterations
+QUICK = {"method": "mcts", "iterations": 5, "seconds": 60}  # MCTS on a tiny scan: few iterations, no time cut
 QUICKEST = {"method": "classical"}  # the 50-job load test: the pipeline without search
 SCAN_BOUNDS = (-0.5, -0.5, 4.5, 3.5)  # the box room of tiny_scan is 4 m x 3 m
 
@@ -148,13 +149,15 @@ def test_serve_runs_api_and_worker_with_one_command(embedded: Backend, tiny_scan
             check_plan(client, body["id"])
         assert f"MonteScan API on {url}" in output
         assert "embedded mode: requests from localhost need no API key" in output
-        assert re.search(r"worker started \(pid \d+", output)
+        worker_pid = int(re.search(r"worker started \(pid (\d+)", output).group(1))
+        process.terminate()  # SIGTERM to serve alone: it must stop its worker before it exits
+        assert process.wait(timeout=40) == 0
+        with pytest.raises(ProcessLookupError):
+            os.kill(worker_pid, 0)
     finally:
-        os.killpg(process.pid, signal.SIGTERM)
-        try:
-            process.wait(timeout=20)
-        finally:
-            os.killpg(process.pid, signal.SIGKILL) if process.poll() is None else None
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)  # whatever is left of the group
+        process.wait(timeout=10)
 
 
 def kill_mid_job_then_recover(backend: Backend, api_server, workers, scan: Path) -> None:
