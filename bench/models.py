@@ -162,28 +162,33 @@ def bench_pipeline(preset: str, count: int, seed: int, iterations: int, seconds:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenes", type=int, default=20)
+    parser.add_argument("--scenes", type=int, default=12)
     parser.add_argument("--seed", type=int, default=7_000_000, help="fresh simulator seed (training uses 0 and 1e6)")
     parser.add_argument("--preset", default="s3d-like")
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--pipeline-scenes", type=int, default=4, help="scenes of the end-to-end comparison (0: skip)")
-    parser.add_argument("--iterations", type=int, default=60, help="MCTS iterations of the end-to-end comparison")
-    parser.add_argument("--seconds", type=float, default=30.0, help="search time limit per scene")
+    parser.add_argument("--pipeline-scenes", type=int, default=2, help="scenes of the end-to-end comparison (0: skip)")
+    parser.add_argument("--iterations", type=int, default=30, help="MCTS iterations of the end-to-end comparison")
+    parser.add_argument("--seconds", type=float, default=15.0, help="search time limit per scene")
+    parser.add_argument("--furnitures", action="store_true", help="also the real maps with furniture drawn in")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     scenes = simulated_scenes(args.preset, args.scenes, seed=args.seed)
     results: dict = {"preset": args.preset, "scenes": args.scenes, "seed": args.seed}
     results["metric"] = bench_metric(scenes)
+    print("metric", json.dumps(results["metric"]), flush=True)
     results["segmenter_sim"] = score_segmenters(sim_cases(args.preset, args.scenes, args.seed))
+    print("segmenter_sim", json.dumps(results["segmenter_sim"]), flush=True)
     rng = np.random.default_rng(args.seed)
     results["segmenter_occupancy_like"] = score_segmenters(map_cases([occupancy_like(s, rng) for s in scenes]))
     if REAL_MAPS.is_dir():
-        for variant in ("", "_furnitures"):
+        for variant in ("", "_furnitures") if args.furnitures else ("",):
             real = []
             for gt in sorted(REAL_MAPS.glob("*_gt_segmentation.png")):
                 name = gt.name.removesuffix("_gt_segmentation.png")
                 real.append(occupancy_scene(REAL_MAPS / f"{name}{variant}.png", gt))
-            results[f"segmenter_real{variant or '_plain'}"] = score_segmenters(map_cases(real))
+            key = f"segmenter_real{variant or '_plain'}"
+            results[key] = score_segmenters(map_cases(real))
+            print(key, json.dumps(results[key]), flush=True)
     else:
         print(f"real occupancy maps absent ({REAL_MAPS}): skipped")
     if args.pipeline_scenes > 0:
@@ -205,9 +210,7 @@ def main() -> int:
                     f"{s['segments']:6d} {s['ms_per_map']:8.0f}"
                 )
     if "pipeline" in results:
-        print(
-            f"pipeline ({args.pipeline_scenes} scenes, {args.iterations} iterations): room P / R / F1, corner F1, s"
-        )
+        print(f"pipeline ({args.pipeline_scenes} scenes, {args.iterations} iterations): room P / R / F1, corner F1, s")
         for name, v in results["pipeline"].items():
             print(
                 f"  {name:18s} {v['room_precision']:.3f} / {v['room_recall']:.3f} / {v['room_f1']:.3f}  "

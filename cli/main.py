@@ -1,4 +1,4 @@
-"""Entry point of the ``montescan`` command.
+"""MonteScan: indoor scans to building geometry (MonteFloor floor plans, the job service, tools).
 
 Each subcommand lives in its own module ``cli/<name>.py`` exposing
 ``register(subparsers) -> None``; the parser it adds sets ``func(args) -> int``.

@@ -7,6 +7,9 @@ import os
 import signal
 import subprocess
 import sys
+import threading
+import time
+from pathlib import Path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -15,6 +18,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--host", default=None, help="address to bind (default: MONTESCAN_HOST)")
     parser.add_argument("--port", type=int, default=None, help="port to bind (default: MONTESCAN_PORT)")
     parser.add_argument("--concurrency", type=int, default=1, help="jobs the embedded worker runs at once")
+    parser.add_argument(
+        "--demo", action="store_true", help="once up, submit a simulated scan through the API and report its job"
+    )
     parser.set_defaults(func=run)
 
 
@@ -43,6 +49,49 @@ def _stop(process: subprocess.Popen[bytes]) -> None:
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
+
+
+def _submit_demo(url: str, storage_dir: Path) -> None:
+    """Simulate one s3d-like scan, POST it to ``url``/floorplan, and print the job until it ends."""
+    import httpx
+
+    from services.io.ply import write_ply
+    from services.sim.scene import generate_scene
+
+    demo = storage_dir / "demo" / "scene_s3d-like_0.ply"
+    if not demo.exists():
+        scene = generate_scene("s3d-like", 0, 0)
+        demo.parent.mkdir(parents=True, exist_ok=True)
+        write_ply(demo, scene.points, scene.colors)
+    with httpx.Client(base_url=url, timeout=30) as client:
+        for _ in range(120):
+            try:
+                if client.get("/healthz").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            time.sleep(0.5)
+        with demo.open("rb") as handle:
+            answer = client.post("/floorplan", files={"file": (demo.name, handle)}, headers={"Idempotency-Key": "demo"})
+        if answer.status_code != 202:
+            print(f"demo: submission answered {answer.status_code}: {answer.text}", flush=True)
+            return
+        job_url = str(httpx.URL(url).join(answer.headers["Location"]))
+        print(f"demo: submitted {demo.name}; job {job_url}", flush=True)
+        last = ""
+        while True:
+            job = client.get(job_url).json()
+            line = f"demo: {job['status']} {job.get('stage') or ''} {job.get('progress', 0)}%"
+            if line != last:
+                print(line, flush=True)
+                last = line
+            if job["status"] in ("succeeded", "failed", "canceled"):
+                break
+            time.sleep(1.0)
+        if job["status"] == "succeeded":
+            print(f"demo: floor plan {job_url}/result  preview {job_url}/artifacts/preview.png", flush=True)
+        else:
+            print(f"demo: job ended {job['status']}: {job.get('message') or job.get('error')}", flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -82,6 +131,8 @@ def run(args: argparse.Namespace) -> int:
         print("API keys are required (montescan keys create)", flush=True)
     if worker is not None:
         print(f"worker started (pid {worker.pid}, concurrency {args.concurrency})", flush=True)
+    if args.demo:
+        threading.Thread(target=_submit_demo, args=(url, settings.storage_dir), daemon=True).start()
     # uvicorn re-raises SIGTERM after its graceful shutdown; make that an exit that runs the finally below.
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     try:

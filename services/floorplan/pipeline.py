@@ -82,7 +82,7 @@ class FloorplanOptions:
     refine_steps: int = 1
     learning_rate: float = 0.25
     final_refine_steps: int = 10
-    fit_steps: int = 10
+    fit_steps: int = 5
     min_group_iterations: int = 8
     segmenter: Segmenter | None = None
     metric: SceneMetric | None = None

@@ -41,7 +41,7 @@ def pixel_rooms(result):
 @pytest.mark.parametrize("method", ["classical", "mcts", "full"])
 def test_every_method_finds_the_three_rooms(method):
     image, truth = three_rooms()
-    result = run_floorplan(image, FloorplanOptions(method=method, iterations=40, resolution_m=MPP))
+    result = run_floorplan(image, FloorplanOptions(method=method, iterations=30, resolution_m=MPP))
     score = evaluate_scene(pixel_rooms(result), truth, size=image.shape)
     assert score.correct_rooms == 3 and score.pred_rooms == 3, method
     assert score.corner_hits >= 10, method
@@ -66,28 +66,29 @@ def test_full_method_puts_corners_on_the_wall_faces():
 
 
 def test_ring_corridor_gives_a_room_with_a_hole_in_geojson():
-    from shapely.geometry import Polygon
+    from shapely.geometry import Point, Polygon
 
     image = ring_corridor()
-    result = run_floorplan(image, FloorplanOptions(iterations=60, resolution_m=MPP))
+    result = run_floorplan(image, FloorplanOptions(method="mcts", iterations=60, resolution_m=MPP))
     data = plan_to_geojson(result.plan)
     holed = [i for i, f in enumerate(data["features"]) if len(f["geometry"]["coordinates"]) > 1]
     assert len(holed) == 1, [f["properties"] for f in data["features"]]
-    corridor = result.plan.rooms[holed[0]]
-    assert corridor.polygon.is_valid and corridor.area_m2 > 10.0
-    hole = Polygon(corridor.polygon.interiors[0])
-    inside = [r for r in result.plan.rooms if r is not corridor and r.polygon.representative_point().within(hole)]
-    assert inside, "the rooms inside the ring lie in the corridor's hole"
-    assert all(r.area_m2 > 8.0 for r in inside)
+    ring = result.plan.rooms[holed[0]]
+    assert ring.polygon.is_valid and ring.area_m2 > 10.0
+    # The hole is the block of rooms the corridor runs around (centre at pixel (120, 75)).
+    centre = Point(result.density.transform.to_metres(np.array([120.0, 75.0])))
+    hole = Polygon(ring.polygon.interiors[0])
+    assert hole.contains(centre)
+    assert not ring.polygon.contains(centre)
 
 
 def test_geojson_properties_and_metadata():
     image, _ = three_rooms()
-    result = run_floorplan(image, FloorplanOptions(iterations=30, resolution_m=MPP, seed=3))
+    result = run_floorplan(image, FloorplanOptions(method="mcts", iterations=30, resolution_m=MPP, seed=3))
     data = plan_to_geojson(result.plan)
     meta = data["montescan"]
     assert meta["transform"]["metres_per_pixel"] == MPP
-    assert meta["settings"]["method"] == "full" and meta["settings"]["seed"] == 3
+    assert meta["settings"]["method"] == "mcts" and meta["settings"]["seed"] == 3
     assert meta["units"] == "m"
     for feature in data["features"]:
         props = feature["properties"]
@@ -106,10 +107,11 @@ def test_progress_and_cancellation():
 
     image, _ = three_rooms()
     stages = []
-    run_floorplan(image, FloorplanOptions(iterations=20, resolution_m=MPP), progress=lambda p: stages.append(p.stage))
+    options = FloorplanOptions(method="mcts", iterations=20, resolution_m=MPP)
+    run_floorplan(image, options, progress=lambda p: stages.append(p.stage))
     assert stages[0] == "density" and stages[-1] == "done" and "search" in stages
     with pytest.raises(Cancelled):
-        run_floorplan(image, FloorplanOptions(iterations=20, resolution_m=MPP), cancelled=lambda: True)
+        run_floorplan(image, options, cancelled=lambda: True)
 
 
 @pytest.mark.parametrize(

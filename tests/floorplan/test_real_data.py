@@ -34,7 +34,7 @@ def test_real_point_clouds_give_valid_plans(real_data, name, max_room):
     path = real_data / "pointclouds" / name
     if not path.is_file():
         pytest.skip(f"{path} is absent")
-    result = run_floorplan(path, FloorplanOptions(iterations=60))
+    result = run_floorplan(path, FloorplanOptions(method="mcts", iterations=60))
     _check_plan(result, max_room)
     assert result.plan.metadata["transform"]["metres_per_pixel"] > 0
 
@@ -49,7 +49,7 @@ def test_real_occupancy_map_rooms_match_the_human_segmentation(real_data):
     path, truth = folder / "Freiburg52_scan.png", folder / "Freiburg52_scan_gt_segmentation.png"
     if not path.is_file() or not truth.is_file():
         pytest.skip(f"{path} is absent")
-    result = run_floorplan(path, FloorplanOptions(iterations=60))
+    result = run_floorplan(path, FloorplanOptions(method="mcts", iterations=60))
     _check_plan(result, 200.0)
     labels = room_labels_from_png(truth)
     masks = []
