@@ -28,6 +28,7 @@ from services.errors import InputError, ModelError
 WEIGHTS = Path(__file__).resolve().parent / "weights" / "segmenter.pt"
 THRESHOLDS = (0.2, 0.4, 0.6, 0.8)
 EROSIONS_M = (0.0, 0.2, 0.4)  # seed erosions: separate rooms joined by openings narrower than twice these
+FREE_FLOOR_LEVEL = 0.1  # density given to known free floor without points (training range 0-0.25)
 MAX_PIXELS = 16_000_000
 
 
@@ -206,10 +207,16 @@ def segment_instances(
     metres_per_pixel: float | None = None,
     min_area_px: int = 30,
     erosions_m: Sequence[float] = EROSIONS_M,
+    free: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """Room segments of a density map (H, W): list of (H, W) bool masks over all ``thresholds`` and seed
-    erosions (metres; converted with ``metres_per_pixel``, else with the network's training resolution)."""
+    erosions (metres; converted with ``metres_per_pixel``, else with the network's training resolution).
+
+    ``free`` (H, W) bool: known free floor (occupancy maps); its zero-density pixels get FREE_FLOOR_LEVEL.
+    """
     network = network if network is not None else load_segmenter()
+    if free is not None:
+        density = np.where((np.asarray(density) == 0) & free, FREE_FLOOR_LEVEL, density).astype(np.float32)
     interior, boundary = predict_maps(density, network, metres_per_pixel)
     mpp = metres_per_pixel or getattr(network, "metres_per_pixel", None) or 0.07
     erosions = [e / mpp for e in erosions_m]
@@ -218,7 +225,10 @@ def segment_instances(
 
 class LearnedSegmenter:
     """The pipeline's ``Segmenter`` interface (``services.floorplan.segments``) on the learned segmenter:
-    evidence -> room segments over all thresholds, plus the paper's merges of overlapping segments."""
+    evidence -> room segments over all thresholds, plus the paper's merges of overlapping segments.
+
+    Free pixels of the evidence with zero density (an occupancy map's free space reads 0, as the outside)
+    are given FREE_FLOOR_LEVEL, as a scanned floor; without it the network cannot tell rooms from outside."""
 
     def __init__(
         self,
@@ -239,7 +249,9 @@ class LearnedSegmenter:
 
         mpp = evidence.metres_per_pixel
         network = load_segmenter(self.device, self.path)
-        interior, boundary = predict_maps(evidence.density, network, mpp)
+        # free floor with no density (occupancy maps: free = 0 like the outside) gets a scanned floor's faint level
+        density = np.where((evidence.density == 0) & evidence.free, FREE_FLOOR_LEVEL, evidence.density)
+        interior, boundary = predict_maps(density.astype(np.float32), network, mpp)
         erosions = [e / mpp for e in self.erosions_m]
         min_area = max(1, int(self.min_area_m2 / mpp**2))
         masks = instances_from_maps(interior, boundary, self.thresholds, min_area, erosions_px=erosions)

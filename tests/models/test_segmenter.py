@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from models.segmenter import RoomSegmenter, instances_from_maps, load_segmenter, segment_instances
-from models.train_segmenter import SegmenterTrainConfig, save_segmenter, train_segmenter
+from models.train_segmenter import SegmenterTrainConfig, proposal_scores, save_segmenter, train_segmenter
 from services.errors import InputError, ModelError
 
 
@@ -56,20 +56,47 @@ def test_tiny_training_lowers_the_loss(scenes):
     assert history["train_loss"][-1] < history["train_loss"][0]
 
 
-def test_shipped_segmenter_finds_rooms_of_a_drawn_plan(scenes):
-    scene = scenes[0]
-    masks = segment_instances(scene.density, network=load_segmenter("cpu"))
-    assert masks and all(m.shape == scene.density.shape and m.dtype == bool for m in masks)
+def test_shipped_segmenter_finds_the_rooms_of_drawn_plans(scenes):
+    network = load_segmenter("cpu")
+    found = rooms = 0
+    for scene in scenes[:3]:
+        masks = segment_instances(scene.density, network=network, metres_per_pixel=scene.metres_per_pixel)
+        assert all(m.shape == scene.density.shape and m.dtype == bool for m in masks)
+        found += proposal_scores(masks, scene.masks)[0]
+        rooms += len(scene.masks)
+    assert found / rooms >= 0.9
 
 
-def test_learned_segmenter_fits_the_pipeline_interface(tmp_path, scenes):
+def test_shipped_segmenter_recall_on_fresh_simulated_scans():
+    from models.scenes import simulated_scenes
+
+    network = load_segmenter("cpu")
+    found = rooms = 0
+    for scene in simulated_scenes("s3d-like", 3, seed=9_100_000):
+        masks = segment_instances(scene.density, network=network, metres_per_pixel=scene.metres_per_pixel)
+        found += proposal_scores(masks, scene.masks)[0]
+        rooms += len(scene.masks)
+    assert found / rooms >= 0.7
+
+
+def test_learned_segmenter_fits_the_pipeline_interface(scenes):
     from models.segmenter import LearnedSegmenter
     from services.floorplan.evidence import compute_evidence
     from services.floorplan.segments import Segment
 
-    path = tmp_path / "segmenter.pt"
-    torch.manual_seed(0)
-    save_segmenter(RoomSegmenter(width=4, levels=2), {}, path, metres_per_pixel=0.06)
-    scene = scenes[0]
-    segments = LearnedSegmenter(device="cpu", path=path, min_area_m2=0.01)(compute_evidence(scene.density, 0.06))
-    assert all(isinstance(s, Segment) and s.mask.shape == scene.density.shape for s in segments)
+    scene = scenes[1]
+    segments = LearnedSegmenter(device="cpu")(compute_evidence(scene.density, scene.metres_per_pixel))
+    assert segments and all(isinstance(s, Segment) and s.mask.shape == scene.density.shape for s in segments)
+    found, _, _ = proposal_scores([s.mask for s in segments], scene.masks)
+    assert found >= len(scene.masks) - 1  # evidence.density is rescaled to walls = 1, unlike the raw map
+
+
+@pytest.mark.real_data
+def test_real_occupancy_map_rooms_are_among_the_segments(real_data):
+    from models.scenes import occupancy_scene
+
+    folder = real_data / "occupancy_maps"  # LGPL, Fraunhofer IPA: academic and non-commercial use
+    scene = occupancy_scene(folder / "Freiburg52_scan.png", folder / "Freiburg52_scan_gt_segmentation.png")
+    masks = segment_instances(scene.density, metres_per_pixel=0.05, free=scene.free, min_area_px=240)
+    found, _, _ = proposal_scores(masks, scene.masks)
+    assert found / len(scene.masks) >= 0.7
