@@ -12,6 +12,7 @@ with its own iteration budget (``split_games``). ``grouping="joint"`` keeps the 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -136,11 +137,13 @@ def fit_proposals(
     steps: int,
     learning_rate: float,
     margin: int = 8,
+    deadline: float | None = None,
 ) -> list[list[RoomProposal]]:
     """Warm start of refinement: each proposal alone takes ``steps`` Adam steps on L (refinement weights)
     in its segment's window, so the search's per-leaf refinement starts from polygons already on the
-    walls and only has to settle how the selected rooms fit together."""
-    if steps <= 0:
+    walls and only has to settle how the selected rooms fit together. Past ``deadline``
+    (``time.perf_counter()``) the remaining proposals are kept as they are."""
+    if steps <= 0 or (deadline is not None and time.perf_counter() >= deadline):
         return [list(p) for p in proposals]
     shape = tuple(density.shape)
     out: list[list[RoomProposal]] = []
@@ -152,6 +155,9 @@ def fit_proposals(
         core = FloorplanObjective(density, metric, {k: segments[k].mask}, window)
         fitted = []
         for prop in props:
+            if deadline is not None and time.perf_counter() >= deadline:
+                fitted.append(prop)
+                continue
             rings = [
                 torch.tensor(r, dtype=density.dtype, device=density.device, requires_grad=True) for r in prop.rings
             ]

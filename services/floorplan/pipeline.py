@@ -43,10 +43,10 @@ from services.floorplan.preview import preview_png
 from services.floorplan.proposals import generate_proposals
 from services.floorplan.segments import ClassicalSegmenter, Segmenter
 from services.floorplan.transform import PixelTransform
+from services.io.pointcloud import UNITS_TO_METRES as UNITS
+from services.io.pointcloud import UP_AXES, up_axis_rotation
 
 METHODS = ("classical", "dp", "mcts", "full")
-UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "ft": 0.3048, "in": 0.0254}
-UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 SMALL_SCENE_M = 14.0
 DEFAULT_RESOLUTION_M = 0.05
 PAPER_SIZE = 256
@@ -127,29 +127,15 @@ ProgressFn = Callable[[Progress], None]
 
 
 # -- inputs -------------------------------------------------------------------------------------
-def to_z_up(points: np.ndarray, up_axis: str | None) -> np.ndarray:
-    """(N, >=3) points -> (N, 3) with the given up axis mapped to +z (right-handed)."""
-    xyz = np.asarray(points[:, :3], dtype=np.float64)
-    if up_axis in (None, "z"):
-        return xyz
-    x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-    frames = {
-        "-z": (x, -y, -z),
-        "y": (x, -z, y),
-        "-y": (x, z, -y),
-        "x": (y, z, x),
-        "-x": (-y, z, -x),
-    }
-    return np.stack(frames[up_axis], axis=1)
-
-
 def _points_density(points: np.ndarray, options: FloorplanOptions) -> tuple[DensityMap, np.ndarray | None]:
     """The density map of the main storey (all its points, as the paper) and the vertical extent of
     the points between its floor and ceiling (wall evidence, ``evidence.vertical_extent``)."""
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] < 3 or len(points) == 0:
         raise InputError(f"a point cloud must be a non-empty (N, 3) array, got shape {points.shape}")
-    xyz = to_z_up(points, options.up_axis) * UNITS[options.units]
+    xyz = np.asarray(points[:, :3], dtype=np.float64) * UNITS[options.units]
+    if options.up_axis not in (None, "z"):
+        xyz = xyz @ up_axis_rotation(options.up_axis).T
     xyz = xyz[np.isfinite(xyz).all(axis=1)]
     if len(xyz) < 10:
         raise InputError(f"the point cloud has only {len(xyz)} finite points")
@@ -344,15 +330,19 @@ def _select(evidence, segments, proposals, options, stats, report, cancelled):
     metric = options.metric or ClassicalMetric(evidence, device=device)
     search = options.search and options.method in ("mcts", "full")
     refine = options.refine and options.method == "full"
+    seconds = options.seconds
+    deadline = None if seconds is None else time.perf_counter() + seconds
     if refine and options.fit_steps:
         t = time.perf_counter()
-        proposals = fit_proposals(proposals, segments, density, metric, options.fit_steps, options.learning_rate)
+        # At most a fifth of the time budget goes to the warm start; the search gets the rest.
+        fit_deadline = None if seconds is None else t + 0.2 * seconds
+        proposals = fit_proposals(
+            proposals, segments, density, metric, options.fit_steps, options.learning_rate, deadline=fit_deadline
+        )
         stats["fit_s"] = round(time.perf_counter() - t, 4)
     games = split_games(segments, proposals, evidence.shape, options.grouping, device=device)
     stats["groups"] = len(games)
     budgets = _budgets(games, options.iterations, options.min_group_iterations) if games else []
-    seconds = options.seconds
-    deadline = None if seconds is None else time.perf_counter() + seconds
     totals = {"iterations": 0, "evaluations": 0, "cache_hits": 0, "refinements": 0}
     done = 0
     total_budget = max(1, sum(budgets))
