@@ -41,13 +41,14 @@ def broker_options(settings: Settings) -> dict[str, Any]:
     url = settings.resolved_broker_url()
     if url.startswith("filesystem"):
         folder = settings.storage_dir.resolve() / "broker"
-        queue, processed = folder / "queue", folder / "processed"
-        for path in (queue, processed):
+        queue, processed, control = folder / "queue", folder / "processed", folder / "control"
+        for path in (queue, processed, control):
             path.mkdir(parents=True, exist_ok=True)
         return {
             "data_folder_in": str(queue),
             "data_folder_out": str(queue),
             "processed_folder": str(processed),
+            "control_folder": str(control),
             "store_processed": False,
             "polling_interval": 0.2,
         }

@@ -327,6 +327,16 @@ def test_celery_app_is_configured_for_reliability(embedded: Backend) -> None:
     assert conf.task_ignore_result  # job state lives in the database
 
 
+def test_filesystem_broker_keeps_every_folder_in_the_storage_dir(embedded: Backend) -> None:
+    from workers.app import broker_options
+
+    settings = embedded.settings(broker_url="")
+    storage = settings.storage_dir.resolve()
+    folders = {k: v for k, v in broker_options(settings).items() if k.endswith("folder") or k.startswith("data_folder")}
+    assert {"data_folder_in", "data_folder_out", "processed_folder", "control_folder"} <= set(folders)
+    assert all(str(v).startswith(str(storage)) for v in folders.values())
+
+
 def test_request_bodies_over_the_limit_are_413_problems(embedded: Backend) -> None:
     api = Api(embedded, max_upload_bytes=1000)  # body limit: the upload limit plus 1 MiB of form overhead
     declared = post_scan(api, api.token_a, b"ply\n" + b"x" * (3 << 20))
