@@ -52,5 +52,7 @@ def run(args: argparse.Namespace) -> int:
     argv = worker_argv(args.queues, args.concurrency, args.loglevel)
     from workers.app import app
 
+    app.conf.worker_concurrency = args.concurrency
+
     app.worker_main(argv)
     return 0

@@ -146,11 +146,22 @@ def _start_maintenance(**_: Any) -> None:
     log.info("montescan worker %d ready (storage %s)", os.getpid(), Path(app.montescan_settings.storage_dir).resolve())
 
 
+def torch_threads(settings: Settings, concurrency: int | None) -> int:
+    """Torch threads of one pool process: the setting, else the cores shared by the processes."""
+    if settings.torch_threads > 0:
+        return settings.torch_threads
+    return max(1, (os.cpu_count() or 1) // max(1, concurrency or 1))
+
+
 @worker_process_init.connect
 def _preload_pipelines(**_: Any) -> None:
-    """Import the pipelines in each pool process, after the fork: a parent that had run torch
-    before forking can leave its children's thread pools deadlocked."""
+    """Import the pipelines in each pool process, after the fork (a parent that had run torch
+    before forking can leave its children's thread pools deadlocked), and share the cores out."""
+    import torch
+
     from services.jobs.registry import PIPELINES, preload
+
+    torch.set_num_threads(torch_threads(app.montescan_settings, app.conf.worker_concurrency))  # type: ignore[attr-defined]
 
     for failure in preload(list(PIPELINES)):
         log.warning("pipeline not loaded (%s); its jobs will fail", failure)

@@ -327,6 +327,15 @@ def test_celery_app_is_configured_for_reliability(embedded: Backend) -> None:
     assert conf.task_ignore_result  # job state lives in the database
 
 
+def test_worker_processes_share_the_cores_out(embedded: Backend, monkeypatch) -> None:
+    from workers.app import torch_threads
+
+    monkeypatch.setattr("os.cpu_count", lambda: 8)
+    assert torch_threads(embedded.settings(), 2) == 4
+    assert torch_threads(embedded.settings(), 16) == 1
+    assert torch_threads(embedded.settings(torch_threads=3), 2) == 3
+
+
 def test_filesystem_broker_keeps_every_folder_in_the_storage_dir(embedded: Backend) -> None:
     from workers.app import broker_options
 
