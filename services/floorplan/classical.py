@@ -1,8 +1,10 @@
 """Classical baseline: free space -> distance-transform watershed -> Douglas-Peucker, no learning, no search.
 
-One watershed threshold (``threshold_m``) gives one partition of the free space into rooms; each
-room segment is polygonised once (``eps = d * perimeter``). This is the reference the full method
-(MCTS with refinement over several segmentations and DP levels) has to beat.
+One marker set gives one partition of the free space into rooms: the distance maxima of dynamic
+at least ``dynamic_m`` (``segments.dynamic_markers``), or, when ``threshold_m`` is set, the parts
+of the free space farther than it from any wall. Each room segment is polygonised once
+(``eps = d * perimeter``). This is the reference the full method (MCTS with refinement over
+several segmentations and DP levels) has to beat.
 """
 
 from __future__ import annotations
@@ -18,13 +20,19 @@ from services.floorplan.segments import ClassicalSegmenter, Segment
 
 @dataclass(frozen=True)
 class ClassicalConfig:
-    threshold_m: float = 0.5
+    """``dynamic_m``: marker dynamic (metres); ``threshold_m``: a distance threshold instead (metres)."""
+
+    dynamic_m: float = 0.3
+    threshold_m: float | None = None
     d: float = 0.02
 
 
 def classical_rooms(evidence: Evidence, config: ClassicalConfig = ClassicalConfig()) -> tuple[list[Segment], list]:
     """Segments of one watershed partition and one DP polygon (list of pixel rings) per segment."""
-    segmenter = ClassicalSegmenter(thresholds_m=(config.threshold_m,))
+    if config.threshold_m is None:
+        segmenter = ClassicalSegmenter(thresholds_m=(), dynamics_m=(config.dynamic_m,))
+    else:
+        segmenter = ClassicalSegmenter(thresholds_m=(config.threshold_m,), dynamics_m=())
     segments = segmenter(evidence)
     rooms: list[list[np.ndarray]] = []
     kept: list[Segment] = []

@@ -35,6 +35,7 @@ class EvidenceConfig:
     virtual_wall: float = 0.5
     wall_min_extent_m: float = 0.2
     wall_closing_m: float = 0.08
+    max_footprint_hole_m2: float = 12.0
 
 
 @dataclass
@@ -207,6 +208,8 @@ def compute_evidence(
         # Far walls are sampled sparsely (dotted lines): close gaps of a pixel or two.
         wall = cv2.morphologyEx(wall.astype(np.uint8), cv2.MORPH_CLOSE, _disk(config.wall_closing_m / mpp)) > 0
         footprint = scanned_footprint(image, mpp, config) | enclosed_by(wall, config.enclosure_closing_m / mpp)
+        # Sparsely scanned floor (far from every station) leaves holes inside the scanned area: fill them.
+        footprint = fill_small_holes(footprint, config.max_footprint_hole_m2 / mpp**2, min_solidity=0.0)
         free = footprint & ~wall
         full = max(float(np.quantile(extent[wall], config.wall_quantile)) if wall.any() else 1.0, 1.0)
         image = np.minimum(extent / full, 1.0)

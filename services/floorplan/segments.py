@@ -3,9 +3,10 @@
 A ``Segmenter`` maps the evidence of a density map to possibly overlapping room segments. The
 learned segmenter (``models/``) plugs in behind the same interface; ``ClassicalSegmenter`` is the
 no-learning one: the free space is cut into rooms by a marker-based watershed on its distance
-transform, at several marker thresholds, so that over- and under-segmented alternatives of the
-same rooms compete in the game. As in the paper, every pair of segments that overlaps by more
-than 5% is also merged into an extra segment, keeping both originals.
+transform, with several marker sets (distance maxima of several dynamics, distance thresholds),
+so that over- and under-segmented alternatives of the same rooms compete in the game. As in the
+paper, every pair of segments that overlaps by more than 5% is also merged into an extra segment,
+keeping both originals.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Protocol
 
 import numpy as np
 from scipy import ndimage
+from skimage.morphology import h_maxima
 from skimage.segmentation import watershed
 
 from services.floorplan.evidence import Evidence, fill_small_holes
@@ -93,41 +95,52 @@ def merge_overlapping(segments: Sequence[Segment], min_overlap: float = 0.05, ma
 
 @dataclass
 class ClassicalSegmenter:
-    """Distance-transform watershed of the free space at several marker thresholds (metres).
+    """Marker-based watershed of the free space on its distance transform, several marker sets.
 
-    A marker is a connected part of the free space farther than ``t`` from any wall; with ``t``
-    above half a door's width, markers stop at doors, so each marker grows into one room.
-    Lower thresholds under-segment (wide openings join rooms), higher ones over-segment or lose
-    narrow rooms: the search picks among them.
+    Markers of the first kind are the distance maxima whose *dynamic* (the depth a maximum stands
+    above the saddle to any higher one, metres) reaches ``h``, for each ``h`` in ``dynamics_m``: a
+    room behind a door of half-width ``w`` stands ``r - w`` above it (``r`` its own inscribed
+    radius), whatever its size, so small rooms keep their marker and large rooms do not split at
+    clutter. Markers of the second kind are the parts of the free space farther than ``t`` from
+    any wall, for each ``t`` in ``thresholds_m``. Each marker set grows back over the free space
+    (watershed on the negated distance) into one partition, then into the wall pixels within
+    ``wall_grow_m``, so that neighbouring rooms meet on the wall's centre line. Different marker
+    sets under- and over-segment the same rooms differently: the search picks among them.
     """
 
-    thresholds_m: tuple[float, ...] = (0.35, 0.5, 0.7, 1.0)
+    thresholds_m: tuple[float, ...] = (0.5,)
+    dynamics_m: tuple[float, ...] = (0.2, 0.3, 0.45)
     min_area_m2: float = 0.6
     min_marker_m2: float = 0.05
     max_filled_hole_m2: float = 3.0
     merge_overlap: float = 0.05
+    wall_grow_m: float = 0.15
+    merge_ratio: float = 0.8
+    marker_step_m: float = 0.1
 
     def partitions(self, evidence: Evidence) -> list[tuple[str, np.ndarray]]:
-        """One watershed label image (H, W) int per threshold, of the free space as scanned and, when
+        """One watershed label image (H, W) int per marker set, of the free space as scanned and, when
         the evidence has virtual walls, of the free space cut along them; 0 = no room."""
-        out = self._partitions(evidence.interior, evidence.metres_per_pixel, "")
+        out = self._partitions(evidence.interior, evidence, "")
         if evidence.virtual is not None and evidence.virtual.any():
-            out += self._partitions(evidence.interior & ~evidence.virtual, evidence.metres_per_pixel, "bridged ")
+            out += self._partitions(evidence.interior & ~evidence.virtual, evidence, "bridged ")
         return out
 
-    def _partitions(self, free: np.ndarray, mpp: float, tag: str) -> list[tuple[str, np.ndarray]]:
+    def _partitions(self, free: np.ndarray, evidence: Evidence, tag: str) -> list[tuple[str, np.ndarray]]:
+        mpp = evidence.metres_per_pixel
         dist = ndimage.distance_transform_edt(free) * mpp
+        step = max(1, int(self.marker_step_m / mpp))
+        marker_sets = [(f"{tag}watershed@h{h:g}m", dynamic_markers(dist, h, step)) for h in self.dynamics_m]
+        min_marker_px = self.min_marker_m2 / mpp**2
+        marker_sets += [
+            (f"{tag}watershed@{t:g}m", threshold_markers(dist, t, min_marker_px)) for t in self.thresholds_m
+        ]
         out = []
-        for t in self.thresholds_m:
-            markers, count = ndimage.label(dist > t)
-            if count == 0:
+        for name, markers in marker_sets:
+            if not markers.any():
                 continue
-            sizes = np.bincount(markers.ravel(), minlength=count + 1)
-            small = sizes * mpp**2 < self.min_marker_m2
-            small[0] = False
-            markers[small[markers]] = 0
-            labels = watershed(-dist, markers, mask=free)
-            out.append((f"{tag}watershed@{t:g}m", labels))
+            labels = merge_wide_openings(watershed(-dist, markers, mask=free), dist, self.merge_ratio)
+            out.append((name, grow_into_walls(labels, evidence.wall, self.wall_grow_m / mpp)))
         return out
 
     def __call__(self, evidence: Evidence) -> list[Segment]:
@@ -139,15 +152,96 @@ class ClassicalSegmenter:
             for objects, index in zip(ndimage.find_objects(labels), range(1, labels.max() + 1), strict=False):
                 if objects is None:
                     continue
-                mask = labels == index
-                if mask.sum() < min_area:
+                rows, cols = objects  # work in the segment's box, one pixel of margin
+                v0, v1 = max(rows.start - 1, 0), min(rows.stop + 1, labels.shape[0])
+                u0, u1 = max(cols.start - 1, 0), min(cols.stop + 1, labels.shape[1])
+                crop = labels[v0:v1, u0:u1] == index
+                if crop.sum() < min_area:
                     continue
-                mask = largest_component(mask)
-                mask = fill_small_holes(mask, hole_px)
-                if mask.sum() >= min_area:
+                crop = fill_small_holes(largest_component(crop), hole_px)
+                if crop.sum() >= min_area:
+                    mask = np.zeros(labels.shape, bool)
+                    mask[v0:v1, u0:u1] = crop
                     segments.append(Segment(mask, source=t))
         segments = dedupe(segments)
         return dedupe(merge_overlapping(segments, self.merge_overlap))
+
+
+def dynamic_markers(dist: np.ndarray, h: float, step: int = 1) -> np.ndarray:
+    """(H, W) int labels of the maxima of ``dist`` (metres) with dynamic at least ``h``; 0 elsewhere.
+    A part of the free space narrower than ``2 h`` has none (a sliver, not a room). ``step`` > 1
+    finds them on the minimum of every ``step`` x ``step`` block (speed: the reconstruction is the slow part)."""
+    if not (dist > 0).any():
+        return np.zeros(dist.shape, np.int32)
+    hh, ww = -(-dist.shape[0] // step) * step, -(-dist.shape[1] // step) * step
+    padded = np.pad(dist.astype(np.float64), ((0, hh - dist.shape[0]), (0, ww - dist.shape[1])))
+    blocks = padded.reshape(hh // step, step, ww // step, step).min(axis=(1, 3))  # narrow doors stay narrow
+    coarse = h_maxima(blocks, h) > 0
+    peaks = np.repeat(np.repeat(coarse, step, axis=0), step, axis=1)[: dist.shape[0], : dist.shape[1]]
+    return ndimage.label(peaks & (dist > 0))[0]
+
+
+def merge_wide_openings(labels: np.ndarray, dist: np.ndarray, ratio: float) -> np.ndarray:
+    """Merge neighbouring regions of ``labels`` (H, W) int joined by a wide opening: their saddle (the
+    highest ``dist`` on their common boundary, metres) reaches ``ratio`` times the lower of their two
+    peaks (largest ``dist``), i.e. the opening is nearly as wide as the narrower region. Pairs are
+    taken from the highest saddle down; a merged region keeps the higher peak."""
+    count = int(labels.max())
+    if count < 2 or ratio <= 0:
+        return labels
+    keys, saddles = [], []
+    for la, lb, da, db in (
+        (labels[:, :-1], labels[:, 1:], dist[:, :-1], dist[:, 1:]),
+        (labels[:-1, :], labels[1:, :], dist[:-1, :], dist[1:, :]),
+    ):
+        edge = (la != lb) & (la > 0) & (lb > 0)
+        lo, hi = np.minimum(la[edge], lb[edge]), np.maximum(la[edge], lb[edge])
+        keys.append(lo.astype(np.int64) * (count + 1) + hi)
+        saddles.append(np.minimum(da[edge], db[edge]))
+    key, saddle = np.concatenate(keys), np.concatenate(saddles)
+    if key.size == 0:
+        return labels
+    order = np.lexsort((saddle, key))
+    key, saddle = key[order], saddle[order]
+    last = np.r_[key[1:] != key[:-1], True]  # per pair, its highest boundary value
+    key, saddle = key[last], saddle[last]
+    peak = np.asarray(ndimage.maximum(dist, labels, index=np.arange(count + 1)), dtype=np.float64)
+    parent = np.arange(count + 1)
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for k in np.argsort(-saddle):
+        a, b = root(int(key[k] // (count + 1))), root(int(key[k] % (count + 1)))
+        if a != b and saddle[k] >= ratio * min(peak[a], peak[b]):
+            parent[b] = a
+            peak[a] = max(peak[a], peak[b])
+    roots = np.array([root(i) for i in range(count + 1)])
+    return roots[labels]
+
+
+def threshold_markers(dist: np.ndarray, t: float, min_px: float = 0.0) -> np.ndarray:
+    """(H, W) int labels of the connected parts of ``dist > t`` (metres) of at least ``min_px`` pixels."""
+    markers, count = ndimage.label(dist > t)
+    sizes = np.bincount(markers.ravel(), minlength=count + 1)
+    small = sizes < min_px
+    small[0] = False
+    return np.where(small[markers], 0, markers)
+
+
+def grow_into_walls(labels: np.ndarray, wall: np.ndarray, max_px: float) -> np.ndarray:
+    """``labels`` with every wall pixel within ``max_px`` of a room given to its nearest room: rooms
+    on both sides of a wall meet on its centre line."""
+    if max_px <= 0 or not labels.any():
+        return labels
+    dist, (rows, cols) = ndimage.distance_transform_edt(labels == 0, return_indices=True)
+    grow = wall & (labels == 0) & (dist <= max_px)
+    out = labels.copy()
+    out[grow] = labels[rows[grow], cols[grow]]
+    return out
 
 
 def largest_component(mask: np.ndarray) -> np.ndarray:
