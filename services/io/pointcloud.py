@@ -235,6 +235,10 @@ def check_not_planar(xyz: np.ndarray, path: Path, min_height_m: float = DEFAULT_
         raise _planar_error(path, f"{thickness:.3f} m thick")
 
 
+#: Below this share of the points between floor and ceiling in the lower half, a scan is upside down.
+UPSIDE_DOWN_LOWER_SHARE = 0.3
+
+
 def detect_up_axis(xyz: np.ndarray, default: str = "z") -> str:
     """The file axis pointing up, from points (M, 3) in metres in the file's frame.
 
@@ -244,8 +248,10 @@ def detect_up_axis(xyz: np.ndarray, default: str = "z") -> str:
     so that scans without a ceiling (meshes, phone scans) are not penalised. Within 15% of the best, ``default``
     wins. A scan of walls alone (no floor or ceiling slab) has no slab across its shortest
     axis, which is then up. The sign puts the floor down: between the lowest and the highest strong slab (floor
-    and ceiling), furniture makes the lower half denser; the sign is negative only when the
-    upper half is clearly denser. With one slab only (no ceiling scanned) it is the floor.
+    and ceiling), furniture makes the lower half denser, but door openings thin it out again
+    (simulated and real rooms give 0.44-0.61 of the points in the lower half), so the sign is
+    negative only when the upper half is much denser (lower share < ``UPSIDE_DOWN_LOWER_SHARE``).
+    With one slab only (no ceiling scanned) it is the floor.
     """
     xyz = np.asarray(xyz, np.float64)
     scores, peak_mass, extents = np.zeros(3), np.zeros(3), np.zeros(3)
@@ -273,7 +279,7 @@ def detect_up_axis(xyz: np.ndarray, default: str = "z") -> str:
         bottom, top = np.percentile(values, [0.5, 99.5])
         return "-" + "xyz"[best] if top - hi < lo - bottom else "xyz"[best]
     inner = values[(values > lo + 0.15) & (values < hi - 0.15)]
-    if inner.size and float(np.mean(inner < (lo + hi) / 2)) < 0.45:
+    if inner.size and float(np.mean(inner < (lo + hi) / 2)) < UPSIDE_DOWN_LOWER_SHARE:
         return "-" + "xyz"[best]
     return "xyz"[best]
 

@@ -24,6 +24,29 @@ def _in_file_frame(xyz_z_up: np.ndarray, up_axis: str) -> np.ndarray:
     return xyz_z_up @ up_axis_rotation(up_axis)
 
 
+@pytest.mark.parametrize("up", ["-x", "-y", "-z"])
+def test_upside_down_room_without_strong_evidence_keeps_the_positive_axis(up: str) -> None:
+    # A table and a cabinet put only slightly more points in the lower half: the axis is found,
+    # the sign stays positive (a wrong flip would mirror the plan); --up-axis settles it.
+    room = box_room(np.random.default_rng(5), size=(5.0, 4.0, 2.6), per_m2=80.0)
+    assert detect_up_axis(_in_file_frame(room, up).astype(np.float32)) == up[-1]
+
+
+def test_upside_down_room_with_strong_evidence_is_flipped() -> None:
+    rng = np.random.default_rng(6)
+    room = box_room(rng, size=(5.0, 4.0, 2.6), per_m2=80.0, furniture=False)
+    clutter = rng.uniform([0.2, 0.2, 0.05], [4.8, 3.8, 0.9], (len(room), 3))  # dense low furniture
+    assert detect_up_axis(_in_file_frame(np.concatenate([room, clutter]), "-z").astype(np.float32)) == "-z"
+
+
+@pytest.mark.parametrize("index", [3, 7])
+def test_simulated_scans_with_doors_are_not_flipped(index: int) -> None:
+    from services.sim.scene import generate_scene
+
+    points = generate_scene("s3d-like", 0, index).points
+    assert detect_up_axis(points) == "z"
+
+
 @pytest.mark.parametrize("up", UP_AXES)
 def test_rotation_is_proper_and_sends_up_axis_to_z(up: str) -> None:
     rotation = up_axis_rotation(up)
@@ -33,7 +56,7 @@ def test_rotation_is_proper_and_sends_up_axis_to_z(up: str) -> None:
     np.testing.assert_allclose(rotation @ axis, [0, 0, 1])
 
 
-@pytest.mark.parametrize("up", UP_AXES)
+@pytest.mark.parametrize("up", ["x", "y", "z"])
 def test_up_axis_detected_on_a_rotated_box_room(up: str, tmp_path: Path) -> None:
     room = box_room(np.random.default_rng(5), size=(5.0, 4.0, 2.6), per_m2=80.0)
     file_xyz = _in_file_frame(room, up).astype(np.float32)
