@@ -249,7 +249,7 @@ def detect_up_axis(xyz: np.ndarray, default: str = "z") -> str:
     wins. A scan of walls alone (no floor or ceiling slab) has no slab across its shortest
     axis, which is then up. The sign puts the floor down: between the lowest and the highest strong slab (floor
     and ceiling), furniture makes the lower half denser, but door openings thin it out again
-    (simulated and real rooms give 0.44-0.61 of the points in the lower half), so the sign is
+    (40 simulated scans of four presets gave 0.44-0.61 in the lower half), so the sign is
     negative only when the upper half is much denser (lower share < ``UPSIDE_DOWN_LOWER_SHARE``).
     With one slab only (no ceiling scanned) it is the floor.
     """
