@@ -17,6 +17,9 @@ array of (u, v) vertices (u right, v down, pixel centres at integers, as ``Pixel
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -268,3 +271,15 @@ def segmenter_targets(labels: np.ndarray, band: int = 5) -> tuple[np.ndarray, np
     changes = cv2.dilate(lab, kernel) != cv2.erode(lab, kernel)
     interior = labels > 0
     return interior.astype(np.float32), (changes & interior).astype(np.float32)
+
+
+def config_record(config: Any) -> dict[str, Any]:
+    """A dataclass config as JSON-ready values; paths inside the repository become relative."""
+    root = Path(__file__).resolve().parent.parent
+    record: dict[str, Any] = {}
+    for key, value in asdict(config).items():
+        if isinstance(value, Path):
+            resolved = value.resolve()
+            value = str(resolved.relative_to(root)) if resolved.is_relative_to(root) else str(value)
+        record[key] = value
+    return record

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -144,7 +144,7 @@ def train_segmenter(
             progress(step, config.steps, {})
     history["seconds"] = time.time() - start
     history["final"] = {"sim": history["val"][-1], "occupancy_like": history["val_occupancy"][-1]}
-    history["config"] = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(config).items()}
+    history["config"] = data.config_record(config)
     return network, history
 
 
