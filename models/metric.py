@@ -18,14 +18,14 @@ its square root (``prepare_density``): scan maps normalised by a percentile have
 
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 
 import torch
 import torch.nn.functional as nnf
 from torch import nn
 
-from services.errors import InputError, ModelError
+from models.loading import load_network
+from services.errors import InputError
 
 WEIGHTS = Path(__file__).resolve().parent / "weights" / "metric.pt"
 PLAN_CHANNELS = 3
@@ -82,38 +82,10 @@ class MetricNetwork(nn.Module):
         return torch.sigmoid(self.head(pooled)).squeeze(1)
 
 
-_LOCK = threading.Lock()
-_CACHE: dict[tuple[str, str], nn.Module] = {}
-
-
-def load_checkpoint(path: Path, kind: str) -> dict:
-    """A weights file saved by the training code: {"kind", "config", "state_dict", ...}; ModelError if unusable."""
-    if not path.is_file():
-        raise ModelError(f"{kind} weights are missing: {path} (train them with `montescan train {kind}`)")
-    try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # a truncated or foreign file: pickle, zip and torch all raise their own types
-        raise ModelError(f"{kind} weights at {path} are corrupt or unreadable: {exc}") from exc
-    if not isinstance(checkpoint, dict) or checkpoint.get("kind") != kind or "state_dict" not in checkpoint:
-        raise ModelError(f"{path} is not a MonteScan {kind} weights file")
-    return checkpoint
-
-
 def load_metric_network(device: torch.device | str | None = None, path: Path | None = None) -> MetricNetwork:
     """The shipped metric network in eval mode on ``device`` (default: CUDA if present), loaded once per process."""
-    from services.device import default_device
+    return load_network("metric", Path(path) if path is not None else WEIGHTS, _build_metric, device)  # type: ignore[return-value]
 
-    path = Path(path) if path is not None else WEIGHTS
-    device = torch.device(device) if device is not None else default_device()
-    key = (str(path.resolve()), str(device))
-    with _LOCK:
-        if key not in _CACHE:
-            checkpoint = load_checkpoint(path, "metric")
-            network = MetricNetwork(**checkpoint.get("config", {}))
-            try:
-                network.load_state_dict(checkpoint["state_dict"])
-            except (RuntimeError, KeyError, TypeError) as exc:
-                raise ModelError(f"metric weights at {path} do not fit the network: {exc}") from exc
-            network.eval().requires_grad_(False)
-            _CACHE[key] = network.to(device)
-        return _CACHE[key]  # type: ignore[return-value]
+
+def _build_metric(checkpoint: dict) -> MetricNetwork:
+    return MetricNetwork(**checkpoint.get("config", {}))

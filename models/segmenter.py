@@ -10,7 +10,6 @@ masks of all thresholds, deduplicated, are alternatives for the search to choose
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -22,8 +21,9 @@ from scipy import ndimage
 from skimage.segmentation import watershed
 from torch import nn
 
-from models.metric import load_checkpoint, prepare_density
-from services.errors import InputError, ModelError
+from models.loading import load_network
+from models.metric import prepare_density
+from services.errors import InputError
 
 WEIGHTS = Path(__file__).resolve().parent / "weights" / "segmenter.pt"
 THRESHOLDS = (0.2, 0.4, 0.6, 0.8)
@@ -72,8 +72,10 @@ class RoomSegmenter(nn.Module):
         return self.out(x)[..., :h, :w]
 
 
-_LOCK = threading.Lock()
-_CACHE: dict[tuple[str, str], tuple[RoomSegmenter, dict]] = {}
+def _build_segmenter(checkpoint: dict) -> RoomSegmenter:
+    network = RoomSegmenter(**checkpoint.get("config", {}))
+    network.metres_per_pixel = checkpoint.get("metres_per_pixel")
+    return network
 
 
 def load_segmenter(device: torch.device | str | None = None, path: Path | None = None) -> RoomSegmenter:
@@ -81,23 +83,7 @@ def load_segmenter(device: torch.device | str | None = None, path: Path | None =
 
     ``network.metres_per_pixel`` holds the typical resolution of its training maps (None if unknown).
     """
-    from services.device import default_device
-
-    path = Path(path) if path is not None else WEIGHTS
-    device = torch.device(device) if device is not None else default_device()
-    key = (str(path.resolve()), str(device))
-    with _LOCK:
-        if key not in _CACHE:
-            checkpoint = load_checkpoint(path, "segmenter")
-            network = RoomSegmenter(**checkpoint.get("config", {}))
-            try:
-                network.load_state_dict(checkpoint["state_dict"])
-            except (RuntimeError, KeyError, TypeError) as exc:
-                raise ModelError(f"segmenter weights at {path} do not fit the network: {exc}") from exc
-            network.eval().requires_grad_(False)
-            network.metres_per_pixel = checkpoint.get("metres_per_pixel")
-            _CACHE[key] = (network.to(device), checkpoint)
-        return _CACHE[key][0]
+    return load_network("segmenter", Path(path) if path is not None else WEIGHTS, _build_segmenter, device)  # type: ignore[return-value]
 
 
 def _check_density(density: np.ndarray) -> np.ndarray:
