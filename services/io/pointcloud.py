@@ -54,6 +54,9 @@ DEFAULT_MIN_HEIGHT_M = 0.1
 SAMPLE_SIZE = 400_000
 LARGE_COORDINATE_M = 10_000.0
 WALLS_ONLY_PEAK_MASS = 0.03
+# Another axis must score this many times the default's to be taken as up: a small apartment's long
+# exterior wall can out-score its floor (a 3-room row scored 1.25x), while a truly y-up scan scores >= 2.4x.
+DEFAULT_AXIS_MARGIN = 1.5
 
 
 class NonFinitePointsWarning(UserWarning):
@@ -245,8 +248,8 @@ def detect_up_axis(xyz: np.ndarray, default: str = "z") -> str:
     The up axis is the one whose histogram has the strongest slab (the floor, or the ceiling:
     each spans the whole footprint, a wall only its length), per square root of the axis's
     extent (rooms are lower than they are wide); the strongest slab, not the two strongest,
-    so that scans without a ceiling (meshes, phone scans) are not penalised. Within 15% of the best, ``default``
-    wins. A scan of walls alone (no floor or ceiling slab) has no slab across its shortest
+    so that scans without a ceiling (meshes, phone scans) are not penalised. ``default`` wins unless
+    another axis scores ``DEFAULT_AXIS_MARGIN`` times as much. A scan of walls alone (no floor or ceiling slab) has no slab across its shortest
     axis, which is then up. The sign puts the floor down: between the lowest and the highest strong slab (floor
     and ceiling), furniture makes the lower half denser, but door openings thin it out again
     (40 simulated scans of four presets gave 0.44-0.61 in the lower half), so the sign is
@@ -269,7 +272,7 @@ def detect_up_axis(xyz: np.ndarray, default: str = "z") -> str:
         return "xyz"[lowest]
     best = int(np.argmax(scores))
     default_axis = "xyz".index(default.lstrip("+-"))
-    if scores[default_axis] >= scores[best] / 1.15:
+    if scores[default_axis] >= scores[best] / DEFAULT_AXIS_MARGIN:
         best = default_axis
     pair, values = pairs[best], xyz[:, best]
     if pair is None:

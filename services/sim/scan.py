@@ -33,7 +33,7 @@ class ScanSpec:
     azimuths: int = 1024
     elevation_deg: float = 75.0  # rays from -this to +this
     m2_per_station: float = 35.0
-    skip_room: float = 0.1  # probability that a small room has no station
+    skip_room: float = 0.0  # probability that a small room has no station (unscanned rooms: "hard")
     furniture_per_room: float = 1.5
     range_noise_m: tuple[float, float] = (0.003, 0.001)  # sigma = a + b * range
     max_range_m: float = 25.0

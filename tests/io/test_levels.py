@@ -39,12 +39,17 @@ def test_upside_down_room_with_strong_evidence_is_flipped() -> None:
     assert detect_up_axis(_in_file_frame(np.concatenate([room, clutter]), "-z").astype(np.float32)) == "-z"
 
 
-@pytest.mark.parametrize("index", [3, 7])
-def test_simulated_scans_with_doors_are_not_flipped(index: int) -> None:
+@pytest.mark.parametrize("index", [3, 7, 16])
+def test_simulated_scans_keep_their_up_axis(index: int) -> None:
+    # 3 and 7: door openings thin the walls' lower half (not flipped); 16: three small rooms in a
+    # row whose long exterior wall is a stronger slab than the floor (not turned to y up). The
+    # same scans stored y up are still found.
     from services.sim.scene import generate_scene
 
     points = generate_scene("s3d-like", 0, index).points
     assert detect_up_axis(points) == "z"
+    if index != 16:  # a narrow row of rooms is ambiguous on its own: its y-up file needs --up-axis
+        assert detect_up_axis(_in_file_frame(points.astype(np.float64), "y").astype(np.float32)) == "y"
 
 
 @pytest.mark.parametrize("up", UP_AXES)
