@@ -34,6 +34,8 @@ class EvidenceConfig:
     max_opening_m: float = 0.0  # > 0: bridge wall openings up to this width (virtual walls); off by default
     virtual_wall: float = 0.5
     wall_min_extent_m: float = 0.2
+    upper_reach_m: float = 0.1
+    upper_min_coverage: float = 0.5
     wall_closing_m: float = 0.08
     max_footprint_hole_m2: float = 12.0
 
@@ -178,12 +180,39 @@ def vertical_extent(points: np.ndarray, transform: PixelTransform, floor_z: floa
     return np.bincount(cells, minlength=h * w).reshape(h, w)
 
 
+UPPER_BAND_M = 0.5
+CEILING_MARGIN_M = 0.1
+FURNITURE_TOP_M = 2.25
+
+
+def upper_band(floor_z: float, ceiling_z: float) -> tuple[float, float]:
+    """Heights (metres) of a storey's top band: up to ``CEILING_MARGIN_M`` below the ceiling, at most
+    ``UPPER_BAND_M`` deep, above ``FURNITURE_TOP_M`` where the room is high enough (in any case in
+    its upper half). Walls and door lintels reach into it, furniture does not."""
+    hi = ceiling_z - CEILING_MARGIN_M
+    lo = max(floor_z + 0.5 * (ceiling_z - floor_z), min(floor_z + FURNITURE_TOP_M, hi - 0.2), hi - UPPER_BAND_M)
+    return lo, hi
+
+
+def _upper_walls(upper_extent: np.ndarray, extent_wall: np.ndarray, mpp: float, config: EvidenceConfig) -> np.ndarray | None:
+    """The walls (``extent_wall``, (H, W) bool) that reach the top band (``upper_extent`` > 0 nearby:
+    the band is sampled sparsely far from the stations), or None when these miss more than
+    ``1 - upper_min_coverage`` of the long walls (scans whose upper walls went unscanned)."""
+    reach = cv2.dilate((np.asarray(upper_extent) > 0).astype(np.uint8), _disk(config.upper_reach_m / mpp)) > 0
+    upper = extent_wall & reach
+    structural = long_walls(extent_wall, config.structural_wall_m / mpp)
+    if not structural.any():
+        return None
+    return upper if (upper & structural).sum() >= config.upper_min_coverage * structural.sum() else None
+
+
 def compute_evidence(
     image: np.ndarray,
     metres_per_pixel: float,
     known_free: np.ndarray | None = None,
     config: EvidenceConfig = EvidenceConfig(),
     wall_extent: np.ndarray | None = None,
+    upper_extent: np.ndarray | None = None,
 ) -> Evidence:
     """Evidence from a density map ``image`` (H, W) >= 0 (walls dense).
 
@@ -191,7 +220,10 @@ def compute_evidence(
     ``wall_extent`` (H, W) is the vertical extent of the points between floor and ceiling (point clouds),
     in ``height_bin_m`` bins (``vertical_extent``): walls are then the pixels spanning at least
     ``wall_min_extent_m``, which a scanner's dense floor near its station cannot fake, and the scanned
-    footprint comes from ``image``. Otherwise walls are the dense pixels of ``image`` (Otsu).
+    footprint comes from ``image``. ``upper_extent`` (H, W), the same for the storey's top band
+    (``upper_band``), then decides: walls are those of them that reach the band (furniture is free
+    floor, door lintels close doors) unless that drops more than ``1 - upper_min_coverage`` of the
+    long walls. Otherwise walls are the dense pixels of ``image`` (Otsu).
     """
     image = np.nan_to_num(np.asarray(image, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
     image = np.clip(image, 0.0, None)
@@ -207,6 +239,9 @@ def compute_evidence(
         wall = extent * config.height_bin_m >= config.wall_min_extent_m
         # Far walls are sampled sparsely (dotted lines): close gaps of a pixel or two.
         wall = cv2.morphologyEx(wall.astype(np.uint8), cv2.MORPH_CLOSE, _disk(config.wall_closing_m / mpp)) > 0
+        upper = None if upper_extent is None else _upper_walls(upper_extent, wall, mpp, config)
+        if upper is not None:
+            wall = upper
         footprint = scanned_footprint(image, mpp, config) | enclosed_by(wall, config.enclosure_closing_m / mpp)
         # Sparsely scanned floor (far from every station) leaves holes inside the scanned area: fill them.
         footprint = fill_small_holes(footprint, config.max_footprint_hole_m2 / mpp**2, min_solidity=0.0)

@@ -33,7 +33,7 @@ from services.engine.mcts import SearchConfig, SearchResult, mcts
 from services.errors import Cancelled, InputError
 from services.floorplan.classical import classical_rooms
 from services.floorplan.density import DensityMap, density_map, points_bounds
-from services.floorplan.evidence import Evidence, compute_evidence, vertical_extent
+from services.floorplan.evidence import Evidence, compute_evidence, upper_band, vertical_extent
 from services.floorplan.game import SubGame, fit_proposals, objective_for, split_games
 from services.floorplan.levels import floor_and_ceiling, storey_mask
 from services.floorplan.metric import ClassicalMetric, SceneMetric
@@ -127,7 +127,9 @@ ProgressFn = Callable[[Progress], None]
 
 
 # -- inputs -------------------------------------------------------------------------------------
-def _points_density(points: np.ndarray, options: FloorplanOptions) -> tuple[DensityMap, np.ndarray | None]:
+def _points_density(
+    points: np.ndarray, options: FloorplanOptions
+) -> tuple[DensityMap, np.ndarray | None, np.ndarray | None]:
     """The density map of the main storey (all its points, as the paper) and the vertical extent of
     the points between its floor and ceiling (wall evidence, ``evidence.vertical_extent``)."""
     points = np.asarray(points)
@@ -139,7 +141,7 @@ def _points_density(points: np.ndarray, options: FloorplanOptions) -> tuple[Dens
     xyz = xyz[np.isfinite(xyz).all(axis=1)]
     if len(xyz) < 10:
         raise InputError(f"the point cloud has only {len(xyz)} finite points")
-    xyz, inner = _storey_points(xyz)
+    xyz, inner, upper = _storey_points(xyz)
     if options.resolution_m is not None:
         dmap = density_map(xyz, resolution_m=options.resolution_m)
     else:
@@ -149,21 +151,26 @@ def _points_density(points: np.ndarray, options: FloorplanOptions) -> tuple[Dens
         else:
             dmap = density_map(xyz, resolution_m=DEFAULT_RESOLUTION_M)
     walls = vertical_extent(inner, dmap.transform, float(inner[:, 2].min())) if len(inner) else None
-    return dmap, walls
+    top = vertical_extent(upper, dmap.transform, float(upper[:, 2].min())) if len(upper) else None
+    return dmap, walls, top
 
 
-def _storey_points(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The points of the main storey (levels.py) and those strictly between its floor and ceiling."""
+def _storey_points(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The points of the main storey (levels.py), those strictly between its floor and ceiling, and
+    those of its top band (``upper_band``: walls and door lintels, above the furniture)."""
     try:
         storey = floor_and_ceiling(xyz[:, 2])
     except InputError:
-        return xyz, xyz[:0]
+        return xyz, xyz[:0], xyz[:0]
     keep = storey_mask(xyz[:, 2], storey)
     if keep.sum() < 0.2 * len(xyz):
-        return xyz, xyz[:0]
+        return xyz, xyz[:0], xyz[:0]
     points = xyz[keep]
     inner = points[storey_mask(points[:, 2], storey, exclude_slabs=True)]
-    return points, inner if len(inner) >= 0.05 * len(points) else inner[:0]
+    if len(inner) < 0.05 * len(points):
+        return points, inner[:0], inner[:0]
+    lo, hi = upper_band(storey.floor_z, storey.ceiling_z)
+    return points, inner, inner[(inner[:, 2] >= lo) & (inner[:, 2] < hi)]
 
 
 def _image_density(image: np.ndarray, options: FloorplanOptions) -> DensityMap:
@@ -185,11 +192,13 @@ def _image_density(image: np.ndarray, options: FloorplanOptions) -> DensityMap:
 @dataclass
 class LoadedInput:
     """``density``: the map; ``known_free``: free mask of occupancy maps; ``wall_extent``: vertical
-    extent of the points between floor and ceiling (point clouds)."""
+    extent of the points between floor and ceiling, ``upper_extent``: of those in the storey's top
+    band (point clouds)."""
 
     density: DensityMap
     known_free: np.ndarray | None = None
     wall_extent: np.ndarray | None = None
+    upper_extent: np.ndarray | None = None
 
 
 def load_input(source: Path | str | np.ndarray, options: FloorplanOptions) -> LoadedInput:
@@ -219,9 +228,11 @@ def load_input(source: Path | str | np.ndarray, options: FloorplanOptions) -> Lo
     return LoadedInput(top.density_map(), top.free_mask())
 
 
-def _points_from(points: np.ndarray, options: FloorplanOptions) -> tuple[DensityMap, None, np.ndarray | None]:
-    dmap, walls = _points_density(points, options)
-    return dmap, None, walls
+def _points_from(
+    points: np.ndarray, options: FloorplanOptions
+) -> tuple[DensityMap, None, np.ndarray | None, np.ndarray | None]:
+    dmap, walls, top = _points_density(points, options)
+    return dmap, None, walls, top
 
 
 # -- the search ---------------------------------------------------------------------------------
@@ -283,7 +294,11 @@ def run_floorplan(
     t = time.perf_counter()
     report(Progress("segments", 0.1, "evidence and room segments"))
     evidence = compute_evidence(
-        dmap.image, transform.metres_per_pixel, loaded.known_free, wall_extent=loaded.wall_extent
+        dmap.image,
+        transform.metres_per_pixel,
+        loaded.known_free,
+        wall_extent=loaded.wall_extent,
+        upper_extent=loaded.upper_extent,
     )
     if options.method == "classical":
         segments, rooms = classical_rooms(evidence)
