@@ -194,7 +194,9 @@ def upper_band(floor_z: float, ceiling_z: float) -> tuple[float, float]:
     return lo, hi
 
 
-def _upper_walls(upper_extent: np.ndarray, extent_wall: np.ndarray, mpp: float, config: EvidenceConfig) -> np.ndarray | None:
+def _upper_walls(
+    upper_extent: np.ndarray, extent_wall: np.ndarray, mpp: float, config: EvidenceConfig
+) -> np.ndarray | None:
     """The walls (``extent_wall``, (H, W) bool) that reach the top band (``upper_extent`` > 0 nearby:
     the band is sampled sparsely far from the stations), or None when these miss more than
     ``1 - upper_min_coverage`` of the long walls (scans whose upper walls went unscanned)."""

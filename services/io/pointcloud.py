@@ -248,12 +248,13 @@ def detect_up_axis(xyz: np.ndarray, default: str = "z") -> str:
     The up axis is the one whose histogram has the strongest slab (the floor, or the ceiling:
     each spans the whole footprint, a wall only its length), per square root of the axis's
     extent (rooms are lower than they are wide); the strongest slab, not the two strongest,
-    so that scans without a ceiling (meshes, phone scans) are not penalised. ``default`` wins unless
-    another axis scores ``DEFAULT_AXIS_MARGIN`` times as much. A scan of walls alone (no floor or ceiling slab) has no slab across its shortest
-    axis, which is then up. The sign puts the floor down: between the lowest and the highest strong slab (floor
-    and ceiling), furniture makes the lower half denser, but door openings thin it out again
-    (40 simulated scans of four presets gave 0.44-0.61 in the lower half), so the sign is
-    negative only when the upper half is much denser (lower share < ``UPSIDE_DOWN_LOWER_SHARE``).
+    so that scans without a ceiling (meshes, phone scans) are not penalised. ``default`` wins
+    unless another axis scores ``DEFAULT_AXIS_MARGIN`` times as much. A scan of walls alone (no
+    floor or ceiling slab) has no slab across its shortest axis, which is then up. The sign puts
+    the floor down: between the lowest and the highest strong slab (floor and ceiling), furniture
+    makes the lower half denser, but door openings thin it out again (40 simulated scans of four
+    presets gave 0.44-0.61 in the lower half), so the sign is negative only when the upper half
+    is much denser (lower share < ``UPSIDE_DOWN_LOWER_SHARE``).
     With one slab only (no ceiling scanned) it is the floor.
     """
     xyz = np.asarray(xyz, np.float64)
