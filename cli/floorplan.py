@@ -1,4 +1,8 @@
-"""``montescan floorplan SCAN -o plan.geojson``: MonteFloor on a point cloud, density or occupancy map."""
+"""``montescan floorplan SCAN -o plan.geojson``: MonteFloor on a point cloud, density or occupancy map.
+
+A point cloud of several storeys gives one GeoJSON whose rooms carry ``level`` (0 at the bottom) and
+one preview per level (``plan_L0.png``, ``plan_L1.png``, ... beside ``--preview plan.png``).
+"""
 
 from __future__ import annotations
 
@@ -10,7 +14,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("floorplan", help="reconstruct a floor plan (GeoJSON in metres) from a scan")
     parser.add_argument("scan", type=Path, help="point cloud (ply, las/laz, e57, pcd, npy, bin, xyz) or map image")
     parser.add_argument("-o", "--output", type=Path, required=True, help="GeoJSON file to write")
-    parser.add_argument("--preview", type=Path, help="PNG of the density map with the rooms drawn over it")
+    parser.add_argument(
+        "--preview",
+        type=Path,
+        help="PNG of the density map with the rooms drawn over it; a scan of several storeys writes one per "
+        "level instead, named after it with _L0, _L1, ... (plan.png -> plan_L0.png, plan_L1.png)",
+    )
     parser.add_argument("--iterations", type=int, default=None, help="MCTS iterations N (default: settings, 500)")
     parser.add_argument("--seconds", type=float, default=None, help="wall-clock budget of the search")
     parser.add_argument("--seed", type=int, default=0)
@@ -24,21 +33,43 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def _map_line(density) -> str:
+    t = density.transform
+    return f"map: {t.width}x{t.height} px at {t.metres_per_pixel:.4f} m/px"
+
+
 def summary_lines(result) -> list[str]:
-    """A short human summary: rooms, area, time per stage."""
+    """A short human summary: rooms, area (per level on several storeys), time per stage."""
     plan = result.plan
     stats = result.stats
-    lines = [
-        f"rooms: {len(plan.rooms)}   area: {plan.area_m2:.2f} m2   "
-        f"map: {result.density.transform.width}x{result.density.transform.height} px at "
-        f"{result.density.transform.metres_per_pixel:.4f} m/px",
+    levels = result.levels if len(result.levels) > 1 else []
+    head = f"rooms: {len(plan.rooms)}   area: {plan.area_m2:.2f} m2   "
+    lines = [head + (f"levels: {len(levels)}" if levels else _map_line(result.density))]
+    lines += [
         f"segments: {stats.get('segments')}   proposals: {stats.get('proposals')}   groups: {stats.get('groups', '-')}"
         f"   iterations: {stats.get('iterations', 0)}   score: {stats.get('score', '-')}",
         "time: " + "  ".join(f"{k} {v:.2f}s" for k, v in result.timings.items()),
     ]
-    for i, room in enumerate(plan.rooms):
-        lines.append(f"  room {i}: {room.area_m2:7.2f} m2  {room.vertices:3d} vertices  score {room.score}")
+    index = 0
+    for level in levels or [None]:
+        rooms = plan.rooms if level is None else level.plan.rooms
+        if level is not None:
+            heights = "" if level.floor_z is None else f"floor {level.floor_z:.2f} m  ceiling {level.ceiling_z:.2f} m  "
+            lines.append(
+                f"level {level.level}: {heights}rooms: {len(rooms)}   area: {level.plan.area_m2:.2f} m2   "
+                + _map_line(level.density)
+            )
+        for room in rooms:
+            lines.append(f"  room {index}: {room.area_m2:7.2f} m2  {room.vertices:3d} vertices  score {room.score}")
+            index += 1
     return lines
+
+
+def preview_paths(path: Path, levels: int) -> list[Path]:
+    """Where the previews go: ``path`` for one level, ``stem_L0.suffix``, ``stem_L1.suffix``, ... for several."""
+    if levels <= 1:
+        return [path]
+    return [path.with_name(f"{path.stem}_L{k}{path.suffix or '.png'}") for k in range(levels)]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,10 +104,14 @@ def run(args: argparse.Namespace) -> int:
             result = run_floorplan(args.scan, options, update)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     write_plan(result.plan, args.output)
+    previews = []
     if args.preview:
         args.preview.parent.mkdir(parents=True, exist_ok=True)
-        args.preview.write_bytes(render_preview(result))
+        levels = [level.level for level in result.levels] or [None]
+        previews = preview_paths(args.preview, len(levels))
+        for path, level in zip(previews, levels, strict=True):
+            path.write_bytes(render_preview(result, level=level))
     for line in summary_lines(result):
         print(line)
-    print(f"wrote {args.output}" + (f" and {args.preview}" if args.preview else ""))
+    print(f"wrote {args.output}" + (" and " + ", ".join(str(p) for p in previews) if previews else ""))
     return 0

@@ -20,6 +20,9 @@ Mean IoU (reported beside the protocol): per scene, the mean over ground-truth r
 IoU |g & p| / |g | p| with the prediction the room took under the rule above (0 when it took
 none, whether or not that prediction is clean); averaged over scenes like the other numbers.
 
+Multi-storey plans (rooms carrying ``level``) are scored level by level: a room matches only rooms
+of its own level and the counts of the levels are summed into one scene (:func:`evaluate_plan`).
+
 API: :func:`evaluate_scene` (pixel polygons), :func:`evaluate_plan` (FloorPlans in metres plus a
 PixelTransform), :func:`evaluate_masks` (room masks or label maps, rooms only), :func:`aggregate`.
 """
@@ -99,6 +102,7 @@ class SceneScore:
     """Counts of one scene. Vertex counts are None when the truth has no corners (masks only).
 
     ``room_ious``: per ground-truth room (input order), plain IoU with the prediction it took, 0 if none.
+    ``levels``: per level of a multi-storey scene, its own score (the counts above are their sums).
     """
 
     gt_rooms: int
@@ -110,6 +114,7 @@ class SceneScore:
     corner_hits: int | None = None
     angle_hits: int | None = None
     name: str = ""
+    levels: dict[int, SceneScore] = field(default_factory=dict)
 
     @staticmethod
     def _ratio(hits: int | None, total: int | None) -> float | None:
@@ -300,17 +305,85 @@ def evaluate_plan(
     pred: FloorPlan, gt: FloorPlan, transform: PixelTransform | None = None, name: str = "", **options: Any
 ) -> SceneScore:
     """Score FloorPlans in metres in the pixel frame of ``transform`` (default: ``gt.metadata['transform']``,
-    else a 256 x 256 frame fitted to the ground truth). ``options`` go to :func:`evaluate_scene`."""
-    if transform is None:
-        stored = gt.metadata.get("transform")
-        transform = PixelTransform.from_dict(stored) if stored else fit_transform(gt)
-    return evaluate_scene(
-        plan_to_pixel_polygons(pred, transform),
-        plan_to_pixel_polygons(gt, transform),
-        size=(transform.height, transform.width),
+    else a 256 x 256 frame fitted to the ground truth). ``options`` go to :func:`evaluate_scene`.
+
+    When rooms of either plan carry a ``level``, each level is scored on its own (a room without one
+    counts as level 0): predictions match only ground-truth rooms of their level, in that level's frame
+    (``transform``, else ``gt.metadata['levels'][k]['transform']``, else the default above), and the
+    counts are summed (``room_ious`` in ground-truth order); a predicted level without ground truth
+    adds its rooms and vertices as misses. The result's ``levels`` holds the per-level scores.
+    """
+    if not (_has_levels(pred) or _has_levels(gt)):
+        transform = transform or _default_frame(gt)
+        return evaluate_scene(
+            plan_to_pixel_polygons(pred, transform),
+            plan_to_pixel_polygons(gt, transform),
+            size=(transform.height, transform.width),
+            name=name,
+            **options,
+        )
+    if not gt.rooms:
+        raise InputError(f"scene {name or '?'}: the ground truth has no rooms")
+    shared = transform or _default_frame(gt)
+    gt_levels = [room.level or 0 for room in gt.rooms]
+    pred_levels = [room.level or 0 for room in pred.rooms]
+    per_level: dict[int, SceneScore] = {}
+    ious = np.zeros(len(gt.rooms))
+    for level in sorted(set(gt_levels) | set(pred_levels)):
+        frame = transform or _level_frame(gt, level) or shared
+        pred_k = FloorPlan([r for r, k in zip(pred.rooms, pred_levels, strict=True) if k == level])
+        gt_index = [i for i, k in enumerate(gt_levels) if k == level]
+        pred_px = plan_to_pixel_polygons(pred_k, frame)
+        label = f"{name or '?'} level {level}"
+        if not gt_index:
+            per_level[level] = _misses(pred_px, label, **options)
+            continue
+        gt_px = plan_to_pixel_polygons(FloorPlan([gt.rooms[i] for i in gt_index]), frame)
+        score = evaluate_scene(pred_px, gt_px, size=(frame.height, frame.width), name=label, **options)
+        ious[gt_index] = score.room_ious
+        per_level[level] = score
+    scores = list(per_level.values())
+
+    def total(key: str) -> int:
+        return int(sum(getattr(score, key) for score in scores))
+
+    return SceneScore(
+        gt_rooms=total("gt_rooms"),
+        pred_rooms=total("pred_rooms"),
+        correct_rooms=total("correct_rooms"),
+        room_ious=[float(v) for v in ious],
+        gt_vertices=total("gt_vertices"),
+        pred_vertices=total("pred_vertices"),
+        corner_hits=total("corner_hits"),
+        angle_hits=total("angle_hits"),
         name=name,
-        **options,
+        levels=per_level,
     )
+
+
+def _has_levels(plan: FloorPlan) -> bool:
+    return any(room.level is not None for room in plan.rooms)
+
+
+def _default_frame(gt: FloorPlan) -> PixelTransform:
+    stored = gt.metadata.get("transform")
+    return PixelTransform.from_dict(stored) if stored else fit_transform(gt)
+
+
+def _level_frame(gt: FloorPlan, level: int) -> PixelTransform | None:
+    """The pixel frame stored for ``level`` in ``gt.metadata['levels']`` (MonteScan's multi-storey plans)."""
+    for entry in gt.metadata.get("levels") or []:
+        if isinstance(entry, dict) and entry.get("level") == level and entry.get("transform"):
+            return PixelTransform.from_dict(entry["transform"])
+    return None
+
+
+def _misses(pred_polygons: Sequence[PolygonLike], name: str, min_corners: int = 0, min_area: float = 0.0) -> SceneScore:
+    """The score of predicted rooms on a level without ground truth: all of them wrong."""
+    pred = drop_small_rooms([as_rings(p) for p in pred_polygons], min_corners, min_area)
+    _check_limits(len(pred), 0)
+    vertices = sum(len(ring) for rings in pred for ring in rings)
+    return SceneScore(0, len(pred), 0, [], 0, vertices, 0, 0, name=name)
 
 
 @dataclass

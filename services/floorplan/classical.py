@@ -1,6 +1,7 @@
 """Classical baseline: free space -> distance-transform watershed -> Douglas-Peucker, no learning, no search.
 
-One marker set gives one partition of the free space into rooms: the distance maxima of dynamic
+One marker set gives one partition of the free space (cut along the virtual walls across wall
+openings, when the evidence has them) into rooms: the distance maxima of dynamic
 at least ``dynamic_m`` (``segments.dynamic_markers``), or, when ``threshold_m`` is set, the parts
 of the free space farther than it from any wall. Each room segment is polygonised once
 (``eps = d * perimeter``). This is the reference the full method (MCTS with refinement over
@@ -30,9 +31,9 @@ class ClassicalConfig:
 def classical_rooms(evidence: Evidence, config: ClassicalConfig = ClassicalConfig()) -> tuple[list[Segment], list]:
     """Segments of one watershed partition and one DP polygon (list of pixel rings) per segment."""
     if config.threshold_m is None:
-        segmenter = ClassicalSegmenter(thresholds_m=(), dynamics_m=(config.dynamic_m,))
+        segmenter = ClassicalSegmenter(thresholds_m=(), dynamics_m=(config.dynamic_m,), free_spaces=("bridged",))
     else:
-        segmenter = ClassicalSegmenter(thresholds_m=(config.threshold_m,), dynamics_m=())
+        segmenter = ClassicalSegmenter(thresholds_m=(config.threshold_m,), dynamics_m=(), free_spaces=("bridged",))
     segments = segmenter(evidence)
     rooms: list[list[np.ndarray]] = []
     kept: list[Segment] = []

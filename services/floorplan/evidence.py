@@ -31,8 +31,9 @@ class EvidenceConfig:
     height_bin_m: float = 0.1
     enclosure_closing_m: float = 0.5
     structural_wall_m: float = 2.0
-    max_opening_m: float = 0.0  # > 0: bridge wall openings up to this width (virtual walls); off by default
+    max_opening_m: float = 2.5  # bridge wall openings up to this width (virtual walls); 0: off
     virtual_wall: float = 0.5
+    min_wall_run_m: float = 0.6
     wall_min_extent_m: float = 0.2
     upper_reach_m: float = 0.1
     upper_min_coverage: float = 0.5
@@ -116,27 +117,46 @@ def dominant_angle(wall: np.ndarray) -> float:
     return float(mean % (np.pi / 2))
 
 
-def _line_kernel(length: int, angle: float) -> np.ndarray:
-    size = length | 1
-    kernel = np.zeros((size, size), np.uint8)
-    c = size // 2
-    dx, dy = np.cos(angle) * c, np.sin(angle) * c
-    cv2.line(kernel, (int(round(c - dx)), int(round(c - dy))), (int(round(c + dx)), int(round(c + dy))), 1, 1)
-    return kernel
+def _row_bridges(wall: np.ndarray, max_gap_px: float, min_run_px: float, corner_px: float) -> np.ndarray:
+    """Row gaps of at most ``max_gap_px`` between two wall pixels of which at least one is the free
+    end of a wall along the row: part of a row run of ``min_run_px``, not of a column run (at a
+    T-junction the wall along the row ends in a crossing wall, and its line does not go on): (H, W) bool."""
+    run = max(3, int(round(min_run_px)))
+    src = wall.astype(np.uint8)
+    along = cv2.morphologyEx(src, cv2.MORPH_OPEN, np.ones((1, run), np.uint8)) > 0
+    across = cv2.morphologyEx(src, cv2.MORPH_OPEN, np.ones((run, 1), np.uint8))
+    reach = 2 * max(1, int(round(corner_px))) + 1  # a corner's end pixel may stick out past the crossing wall
+    free_end = along & ~(cv2.dilate(across, np.ones((3, reach), np.uint8)) > 0)
+    h, w = wall.shape
+    cols = np.broadcast_to(np.arange(w), (h, w))
+    left = np.maximum.accumulate(np.where(wall, cols, -1), axis=1)
+    right = np.minimum.accumulate(np.where(wall, cols, w)[:, ::-1], axis=1)[:, ::-1]
+    inside = (left >= 0) & (right < w) & ~wall
+    rows = np.broadcast_to(np.arange(h)[:, None], (h, w))
+    ends = free_end[rows, np.clip(left, 0, w - 1)] | free_end[rows, np.clip(right, 0, w - 1)]
+    return inside & (right - left - 1 <= max_gap_px) & ends
 
 
-def bridge_openings(wall: np.ndarray, max_gap_px: float) -> np.ndarray:
-    """Virtual walls: gaps of up to ``max_gap_px`` between collinear wall pieces, closed along the two
-    dominant wall directions (a closing with line kernels); returns the bridging pixels only."""
+def bridge_openings(wall: np.ndarray, max_gap_px: float, min_run_px: float, corner_px: float = 2.0) -> np.ndarray:
+    """Virtual walls: gaps of up to ``max_gap_px`` in a wall line (a wall run of at least ``min_run_px``
+    on one side, a wall on the other), along the two dominant wall directions; bridging pixels only.
+    A run ending within ``corner_px`` of a crossing wall is a corner or a T-junction, not an opening.
+    Two parallel walls (a corridor) are never bridged: neither runs across the gap between them."""
     if not wall.any():
         return np.zeros_like(wall, dtype=bool)
     theta = dominant_angle(wall)
-    length = max(3, int(round(max_gap_px)) + 2)
-    src = wall.astype(np.uint8)
-    bridged = np.zeros_like(src)
+    h, w = wall.shape
+    size = int(np.ceil(np.hypot(h, w))) + 2
+    bridged = np.zeros(wall.shape, bool)
     for angle in (theta, theta + np.pi / 2):
-        bridged |= cv2.morphologyEx(src, cv2.MORPH_CLOSE, _line_kernel(length, angle))
-    return (bridged > 0) & ~wall
+        # Rotate the direction onto the rows, bridge row gaps, rotate back (nearest neighbour).
+        forward = cv2.getRotationMatrix2D((w / 2, h / 2), np.degrees(angle), 1.0)
+        forward[:, 2] += (size - w) / 2, (size - h) / 2
+        turned = cv2.warpAffine(wall.astype(np.uint8), forward, (size, size), flags=cv2.INTER_NEAREST) > 0
+        rows = _row_bridges(turned, max_gap_px, min_run_px, corner_px).astype(np.uint8)
+        back = cv2.warpAffine(rows, forward, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderValue=0)
+        bridged |= back > 0
+    return bridged & ~wall
 
 
 def wall_threshold(density: np.ndarray) -> float:
@@ -180,18 +200,16 @@ def vertical_extent(points: np.ndarray, transform: PixelTransform, floor_z: floa
     return np.bincount(cells, minlength=h * w).reshape(h, w)
 
 
-UPPER_BAND_M = 0.5
 CEILING_MARGIN_M = 0.1
 FURNITURE_TOP_M = 2.25
 
 
 def upper_band(floor_z: float, ceiling_z: float) -> tuple[float, float]:
-    """Heights (metres) of a storey's top band: up to ``CEILING_MARGIN_M`` below the ceiling, at most
-    ``UPPER_BAND_M`` deep, above ``FURNITURE_TOP_M`` where the room is high enough (in any case in
-    its upper half). Walls and door lintels reach into it, furniture does not."""
+    """Heights (metres) of a storey's top band: from ``FURNITURE_TOP_M`` above the floor (at least
+    0.2 m below the band's top, and in any case in the room's upper half) up to
+    ``CEILING_MARGIN_M`` below the ceiling. Walls and door lintels reach into it, furniture does not."""
     hi = ceiling_z - CEILING_MARGIN_M
-    lo = max(floor_z + 0.5 * (ceiling_z - floor_z), min(floor_z + FURNITURE_TOP_M, hi - 0.2), hi - UPPER_BAND_M)
-    return lo, hi
+    return max(floor_z + 0.5 * (ceiling_z - floor_z), min(floor_z + FURNITURE_TOP_M, hi - 0.2)), hi
 
 
 def _upper_walls(
@@ -266,7 +284,11 @@ def compute_evidence(
     free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_OPEN, _disk(0.5)).astype(bool)
     structural = long_walls(wall, config.structural_wall_m / mpp)
     interior = fill_small_holes(free, filled_px) & ~structural
-    virtual = bridge_openings(structural, config.max_opening_m / mpp) & interior if config.max_opening_m > 0 else None
+    virtual = (
+        bridge_openings(structural, config.max_opening_m / mpp, config.min_wall_run_m / mpp, 0.1 / mpp) & interior
+        if config.max_opening_m > 0
+        else None
+    )
     wall_soft = np.maximum(density, wall.astype(np.float64))
     if virtual is not None:
         wall_soft = np.maximum(wall_soft, config.virtual_wall * virtual)

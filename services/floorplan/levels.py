@@ -6,6 +6,8 @@ points beside it: a floor has the storey's walls and furniture above it and noth
 concrete slab or the outside) just below it, a ceiling the opposite. A storey is a floor slab
 and the next ceiling slab above it, between ``min_storey_height`` and ``max_storey_height``
 apart. A storey whose ceiling was not scanned ends at the highest point below the next floor.
+``floor_and_ceiling`` picks the main storey (the most points); ``building_storeys`` the storeys
+worth a floor plan each (the pipeline's levels).
 
 For the density map, the paper (MonteFloor, Sec. 4.1) projects *all* points of the scene: the
 walls dominate after normalisation because every wall point of a column falls into one pixel.
@@ -241,16 +243,36 @@ def detect_storeys(
     return storeys
 
 
+def storey_counts(heights: HeightHistogram | np.ndarray, storeys: list[Storey], *, bin_m: float = 0.02) -> np.ndarray:
+    """Points of each storey (n_storeys,): heights from ``floor_z - 0.1`` to ``ceiling_z + 0.1`` metres."""
+    hist = _as_histogram(heights, bin_m)
+    centres = hist.centres()
+    return np.array(
+        [int(hist.counts[(centres >= s.floor_z - 0.1) & (centres <= s.ceiling_z + 0.1)].sum()) for s in storeys],
+        dtype=np.int64,
+    )
+
+
 def floor_and_ceiling(heights: HeightHistogram | np.ndarray, *, bin_m: float = 0.02) -> Storey:
     """Floor and ceiling of a single-storey scan: the storey holding the most points."""
     hist = _as_histogram(heights, bin_m)
     storeys = detect_storeys(hist)
-    centres = hist.centres()
+    return storeys[int(np.argmax(storey_counts(hist, storeys)))]
 
-    def points_in(s: Storey) -> int:
-        return int(hist.counts[(centres >= s.floor_z - 0.1) & (centres <= s.ceiling_z + 0.1)].sum())
 
-    return max(storeys, key=points_in)
+def building_storeys(
+    heights: HeightHistogram | np.ndarray, *, bin_m: float = 0.02, min_relative: float = 0.25
+) -> list[Storey]:
+    """The storeys worth a floor plan each, lowest first, renumbered from 0: those of ``detect_storeys``
+    holding at least ``min_relative`` times the points of the main storey (``floor_and_ceiling``),
+    which is always among them. A few points below the lowest floor or above the roof (an unseen-floor
+    "storey" of stray returns) are no storey of their own. Raises InputError when the heights are empty.
+    """
+    hist = _as_histogram(heights, bin_m)
+    storeys = detect_storeys(hist)
+    counts = storey_counts(hist, storeys)
+    kept = [s for s, n in zip(storeys, counts, strict=True) if n >= min_relative * counts.max()]
+    return [Storey(i, s.floor_z, s.ceiling_z, s.floor_detected, s.ceiling_detected) for i, s in enumerate(kept)]
 
 
 def storey_mask(z: np.ndarray, storey: Storey, *, exclude_slabs: bool = False, eps_m: float = 0.1) -> np.ndarray:

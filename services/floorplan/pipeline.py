@@ -10,6 +10,14 @@ search statistics. Methods:
 - ``mcts``: MCTS selection over the proposals, no refinement;
 - ``full``: MCTS with refinement (the paper's method).
 
+Storeys: a point cloud of several storeys (``levels.building_storeys``: peaks of the height
+histogram) gives one *level* per storey, lowest first, each processed alone through the pipeline
+above: its own density map framed on its own points, its own wall evidence (the points between its
+floor and ceiling, and those of its top band) and its own search (``iterations`` per storey; the
+``seconds`` budget is shared equally). ``FloorplanResult.levels`` holds one ``LevelResult`` per
+storey; ``plan`` merges their rooms, each carrying ``level`` (0 at the bottom) when there are two
+or more. A single-storey scan (and every image input) is one level and a plan without ``level``.
+
 Resolution: ``resolution_m`` metres per pixel; None frames scenes whose longer side is at most
 ``SMALL_SCENE_M`` (14 m) in the paper's 256 x 256 map, larger ones at ``DEFAULT_RESOLUTION_M``
 (0.05 m/px), so large floors give larger maps. Image inputs keep their own pixels (resolution from
@@ -35,7 +43,7 @@ from services.floorplan.classical import classical_rooms
 from services.floorplan.density import DensityMap, density_map, points_bounds
 from services.floorplan.evidence import Evidence, compute_evidence, upper_band, vertical_extent
 from services.floorplan.game import SubGame, fit_proposals, objective_for, split_games
-from services.floorplan.levels import floor_and_ceiling, storey_mask
+from services.floorplan.levels import HeightHistogram, Storey, building_storeys, storey_mask
 from services.floorplan.metric import ClassicalMetric, SceneMetric
 from services.floorplan.plan import FloorPlan, Room
 from services.floorplan.postprocess import postprocess
@@ -113,25 +121,47 @@ class Progress:
 
 
 @dataclass
+class LevelResult:
+    """One storey's reconstruction: ``level`` (0 at the bottom), ``floor_z``/``ceiling_z`` in metres
+    (None for image inputs and clouds without a usable storey), ``plan`` its rooms in metres,
+    ``density`` its map, ``evidence``, ``timings`` (seconds per stage; ``density``: building its map)
+    and ``stats``."""
+
+    level: int
+    floor_z: float | None
+    ceiling_z: float | None
+    plan: FloorPlan
+    density: DensityMap
+    evidence: Evidence
+    timings: dict[str, float] = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
 class FloorplanResult:
-    """``plan`` in metres; ``density``: the map it was read from; ``timings``: seconds per stage."""
+    """``plan`` in metres (all levels; rooms carry ``level`` when there are two or more); ``density``
+    and ``evidence``: those of the first level; ``timings``: seconds per stage (summed over levels;
+    ``density`` includes reading the input); ``levels``: one LevelResult per storey, lowest first."""
 
     plan: FloorPlan
     density: DensityMap
     timings: dict[str, float] = field(default_factory=dict)
     stats: dict[str, Any] = field(default_factory=dict)
     evidence: Evidence | None = None
+    levels: list[LevelResult] = field(default_factory=list)
 
 
 ProgressFn = Callable[[Progress], None]
 
 
 # -- inputs -------------------------------------------------------------------------------------
-def _points_density(
-    points: np.ndarray, options: FloorplanOptions
-) -> tuple[DensityMap, np.ndarray | None, np.ndarray | None]:
-    """The density map of the main storey (all its points, as the paper) and the vertical extent of
-    the points between its floor and ceiling (wall evidence, ``evidence.vertical_extent``)."""
+MIN_STOREYS_SHARE = 0.2  # storeys holding less of the cloud than this are not trusted: all points, one level
+
+
+def _points_levels(points: np.ndarray, options: FloorplanOptions) -> list[LoadedInput]:
+    """One input per storey (``_storey_points``): its density map (all its points, as the paper) and the
+    vertical extent of its points between floor and ceiling and in its top band (wall evidence,
+    ``evidence.vertical_extent``)."""
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] < 3 or len(points) == 0:
         raise InputError(f"a point cloud must be a non-empty (N, 3) array, got shape {points.shape}")
@@ -141,36 +171,50 @@ def _points_density(
     xyz = xyz[np.isfinite(xyz).all(axis=1)]
     if len(xyz) < 10:
         raise InputError(f"the point cloud has only {len(xyz)} finite points")
-    xyz, inner, upper = _storey_points(xyz)
+    levels = []
+    for storey, pts, inner, upper in _storey_points(xyz):
+        t = time.perf_counter()
+        dmap = _points_map(pts, options)
+        walls = vertical_extent(inner, dmap.transform, float(inner[:, 2].min())) if len(inner) else None
+        top = vertical_extent(upper, dmap.transform, float(upper[:, 2].min())) if len(upper) else None
+        levels.append(LoadedInput(dmap, None, walls, top, storey, time.perf_counter() - t))
+    return levels
+
+
+def _points_map(xyz: np.ndarray, options: FloorplanOptions) -> DensityMap:
+    """The density map of (N, 3) points framed on them (resolution rules in the module doc)."""
     if options.resolution_m is not None:
-        dmap = density_map(xyz, resolution_m=options.resolution_m)
-    else:
-        xmin, ymin, xmax, ymax = points_bounds(xyz)
-        if max(xmax - xmin, ymax - ymin) <= SMALL_SCENE_M:
-            dmap = density_map(xyz, size=PAPER_SIZE)
-        else:
-            dmap = density_map(xyz, resolution_m=DEFAULT_RESOLUTION_M)
-    walls = vertical_extent(inner, dmap.transform, float(inner[:, 2].min())) if len(inner) else None
-    top = vertical_extent(upper, dmap.transform, float(upper[:, 2].min())) if len(upper) else None
-    return dmap, walls, top
+        return density_map(xyz, resolution_m=options.resolution_m)
+    xmin, ymin, xmax, ymax = points_bounds(xyz)
+    if max(xmax - xmin, ymax - ymin) <= SMALL_SCENE_M:
+        return density_map(xyz, size=PAPER_SIZE)
+    return density_map(xyz, resolution_m=DEFAULT_RESOLUTION_M)
 
 
-def _storey_points(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The points of the main storey (levels.py), those strictly between its floor and ceiling, and
-    those of its top band (``upper_band``: walls and door lintels, above the furniture)."""
+StoreyPoints = tuple[Storey | None, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _storey_points(xyz: np.ndarray) -> list[StoreyPoints]:
+    """Per storey (``levels.building_storeys``, lowest first): the storey, its points, those strictly
+    between its floor and ceiling, and those of its top band (``upper_band``: walls and door lintels,
+    above the furniture). One storey holding less than ``MIN_STOREYS_SHARE`` of the points (or
+    several holding less together) is not trusted: one level of all points without wall evidence."""
     try:
-        storey = floor_and_ceiling(xyz[:, 2])
+        storeys = building_storeys(HeightHistogram.from_heights(xyz[:, 2]))
     except InputError:
-        return xyz, xyz[:0], xyz[:0]
-    keep = storey_mask(xyz[:, 2], storey)
-    if keep.sum() < 0.2 * len(xyz):
-        return xyz, xyz[:0], xyz[:0]
-    points = xyz[keep]
+        return [(None, xyz, xyz[:0], xyz[:0])]
+    masks = [storey_mask(xyz[:, 2], storey) for storey in storeys]
+    if sum(int(m.sum()) for m in masks) < MIN_STOREYS_SHARE * len(xyz):
+        return [(None, xyz, xyz[:0], xyz[:0])]
+    return [_one_storey(xyz[keep], storey) for storey, keep in zip(storeys, masks, strict=True)]
+
+
+def _one_storey(points: np.ndarray, storey: Storey) -> StoreyPoints:
     inner = points[storey_mask(points[:, 2], storey, exclude_slabs=True)]
     if len(inner) < 0.05 * len(points):
-        return points, inner[:0], inner[:0]
+        return storey, points, inner[:0], inner[:0]
     lo, hi = upper_band(storey.floor_z, storey.ceiling_z)
-    return points, inner, inner[(inner[:, 2] >= lo) & (inner[:, 2] < hi)]
+    return storey, points, inner, inner[(inner[:, 2] >= lo) & (inner[:, 2] < hi)]
 
 
 def _image_density(image: np.ndarray, options: FloorplanOptions) -> DensityMap:
@@ -191,23 +235,27 @@ def _image_density(image: np.ndarray, options: FloorplanOptions) -> DensityMap:
 
 @dataclass
 class LoadedInput:
-    """``density``: the map; ``known_free``: free mask of occupancy maps; ``wall_extent``: vertical
-    extent of the points between floor and ceiling, ``upper_extent``: of those in the storey's top
-    band (point clouds)."""
+    """One level of the input. ``density``: the map; ``known_free``: free mask of occupancy maps;
+    ``wall_extent``: vertical extent of the storey's points between floor and ceiling,
+    ``upper_extent``: of those in its top band (point clouds); ``storey``: its floor and ceiling
+    (None without one); ``seconds``: time spent building the map."""
 
     density: DensityMap
     known_free: np.ndarray | None = None
     wall_extent: np.ndarray | None = None
     upper_extent: np.ndarray | None = None
+    storey: Storey | None = None
+    seconds: float = 0.0
 
 
-def load_input(source: Path | str | np.ndarray, options: FloorplanOptions) -> LoadedInput:
-    """Read ``source`` (see module doc) into a density map and its side evidence."""
+def load_levels(source: Path | str | np.ndarray, options: FloorplanOptions) -> list[LoadedInput]:
+    """Read ``source`` (see module doc) into one density map with its side evidence per level: one per
+    storey of a point cloud, lowest first; one for a map image."""
     if isinstance(source, np.ndarray):
         if source.ndim == 2 and source.shape[1] in (3, 4, 6, 7) and source.shape[0] > 8 * source.shape[1]:
-            return LoadedInput(*_points_from(source, options))
+            return _points_levels(source, options)
         if source.ndim == 2:
-            return LoadedInput(_image_density(source, options))
+            return [LoadedInput(_image_density(source, options))]
         raise InputError(f"unsupported array input of shape {source.shape}")
     path = Path(source)
     if not path.is_file():
@@ -219,20 +267,18 @@ def load_input(source: Path | str | np.ndarray, options: FloorplanOptions) -> Lo
         from services.io.pointcloud import read_points  # noqa: PLC0415
 
         cloud = read_points(path, up_axis=options.up_axis, units=options.units)
-        return LoadedInput(*_points_from(np.asarray(cloud), replace(options, up_axis=None, units="m")))
+        return _points_levels(np.asarray(cloud), replace(options, up_axis=None, units="m"))
     from services.io.raster import read_top_view  # noqa: PLC0415
 
     top = read_top_view(
         path, kind=kind, map_yaml=options.map_yaml, resolution_m=options.resolution_m or DEFAULT_RESOLUTION_M
     )
-    return LoadedInput(top.density_map(), top.free_mask())
+    return [LoadedInput(top.density_map(), top.free_mask())]
 
 
-def _points_from(
-    points: np.ndarray, options: FloorplanOptions
-) -> tuple[DensityMap, None, np.ndarray | None, np.ndarray | None]:
-    dmap, walls, top = _points_density(points, options)
-    return dmap, None, walls, top
+def load_input(source: Path | str | np.ndarray, options: FloorplanOptions) -> LoadedInput:
+    """The first (lowest) level of ``load_levels``: the only one of a single-storey scan or a map."""
+    return load_levels(source, options)[0]
 
 
 # -- the search ---------------------------------------------------------------------------------
@@ -269,27 +315,60 @@ def run_floorplan(
     progress: ProgressFn | None = None,
     cancelled: Callable[[], bool] | None = None,
 ) -> FloorplanResult:
-    """The floor plan of ``source`` (see module doc). Raises InputError, LimitExceeded, Cancelled."""
+    """The floor plan of ``source`` (see module doc), storey by storey. Raises InputError,
+    LimitExceeded, Cancelled."""
     options = options or FloorplanOptions()
     options.validate()
     report = progress or (lambda p: None)
-    timings: dict[str, float] = {}
-    stats: dict[str, Any] = {"method": options.method}
 
     def check() -> None:
         if cancelled is not None and cancelled():
             raise Cancelled("floor-plan reconstruction cancelled")
 
-    def stage(name: str, start: float) -> None:
-        timings[name] = round(time.perf_counter() - start, 4)
-
     t = time.perf_counter()
     report(Progress("density", 0.0, "reading input"))
-    loaded = load_input(source, options)
+    inputs = load_levels(source, options)
+    read_s = round(time.perf_counter() - t, 4)
+    check()
+    n = len(inputs)
+    if n == 1:
+        level = _run_level(inputs[0], 0, False, options, report, check, cancelled)
+        timings = {"density": read_s, **{k: v for k, v in level.timings.items() if k not in ("density", "total")}}
+        timings["total"] = round(sum(timings.values()), 4)
+        report(Progress("done", 1.0, f"{len(level.plan.rooms)} rooms"))
+        return FloorplanResult(level.plan, level.density, timings, dict(level.stats), level.evidence, [level])
+    level_options = options if options.seconds is None else replace(options, seconds=options.seconds / n)
+    levels = []
+    for k, loaded in enumerate(inputs):
+
+        def level_report(p: Progress, k: int = k) -> None:
+            report(Progress(p.stage, (k + p.fraction) / n, f"level {k}: {p.message}"))
+
+        levels.append(_run_level(loaded, k, True, level_options, level_report, check, cancelled))
+    result = _merge_levels(levels, options, read_s)
+    counts = ", ".join(f"level {lv.level} {len(lv.plan.rooms)}" for lv in levels)
+    report(Progress("done", 1.0, f"{len(result.plan.rooms)} rooms on {n} levels ({counts})"))
+    return result
+
+
+def _run_level(
+    loaded: LoadedInput,
+    index: int,
+    multi: bool,
+    options: FloorplanOptions,
+    report: ProgressFn,
+    check: Callable[[], None],
+    cancelled: Callable[[], bool] | None,
+) -> LevelResult:
+    """One level through evidence, segments, proposals, search and post-processing; its rooms carry
+    ``level=index`` when ``multi``."""
+    timings: dict[str, float] = {"density": round(loaded.seconds, 4)}
+    stats: dict[str, Any] = {"method": options.method}
     dmap = loaded.density
     transform = dmap.transform
-    stage("density", t)
-    check()
+
+    def stage(name: str, start: float) -> None:
+        timings[name] = round(time.perf_counter() - start, 4)
 
     t = time.perf_counter()
     report(Progress("segments", 0.1, "evidence and room segments"))
@@ -327,15 +406,54 @@ def run_floorplan(
     metric = ClassicalMetric(evidence)
     room_scores = metric.room_scores([rings for rings, _ in selected])
     cleaned = postprocess([r for r, _ in selected], room_scores, transform)
+    level = index if multi else None
     plan_rooms = [
-        Room(poly, score=round(room_scores[i], 4), properties={"segment": int(selected[i][1])}) for poly, i in cleaned
+        Room(poly, score=round(room_scores[i], 4), level=level, properties={"segment": int(selected[i][1])})
+        for poly, i in cleaned
     ]
     plan = FloorPlan(plan_rooms, metadata=_metadata(options, transform, score, stats))
     stage("postprocess", t)
     timings["total"] = round(sum(timings.values()), 4)
     stats["rooms"] = len(plan_rooms)
-    report(Progress("done", 1.0, f"{len(plan_rooms)} rooms"))
-    return FloorplanResult(plan, dmap, timings, stats, evidence)
+    storey = loaded.storey
+    floor_z = None if storey is None else round(storey.floor_z, 4)
+    ceiling_z = None if storey is None else round(storey.ceiling_z, 4)
+    return LevelResult(index, floor_z, ceiling_z, plan, dmap, evidence, timings, stats)
+
+
+def _merge_levels(levels: list[LevelResult], options: FloorplanOptions, read_s: float) -> FloorplanResult:
+    """One plan of all levels' rooms; timings and counts summed over levels (``density``: reading and
+    every level's map); metadata lists the levels with their storey heights and pixel frames."""
+    rooms = [room for level in levels for room in level.plan.rooms]
+    timings: dict[str, float] = {"density": read_s}
+    stats: dict[str, Any] = {"method": options.method, "levels": len(levels)}
+    for level in levels:
+        for key, value in level.timings.items():
+            if key not in ("density", "total"):
+                timings[key] = round(timings.get(key, 0.0) + value, 4)
+        for key, value in level.stats.items():
+            if isinstance(value, int | float) and not isinstance(value, bool):
+                stats[key] = stats.get(key, 0) + value
+    stats = {key: round(value, 6) if isinstance(value, float) else value for key, value in stats.items()}
+    timings["total"] = round(sum(timings.values()), 4)
+    scores = [level.plan.metadata.get("objective_score") for level in levels]
+    total_score = None if any(v is None for v in scores) else float(sum(scores))
+    metadata = _metadata(options, levels[0].density.transform, total_score, stats)
+    metadata["levels"] = [
+        {
+            "level": level.level,
+            "floor_z": level.floor_z,
+            "ceiling_z": level.ceiling_z,
+            "transform": level.density.transform.to_dict(),
+            "rooms": len(level.plan.rooms),
+            "objective_score": level.plan.metadata.get("objective_score"),
+            "segments": level.stats.get("segments"),
+            "proposals": level.stats.get("proposals"),
+        }
+        for level in levels
+    ]
+    plan = FloorPlan(rooms, metadata=metadata)
+    return FloorplanResult(plan, levels[0].density, timings, stats, levels[0].evidence, levels)
 
 
 def _select(evidence, segments, proposals, options, stats, report, cancelled):
@@ -432,9 +550,26 @@ def _metadata(options: FloorplanOptions, transform: PixelTransform, score: float
     }
 
 
-def render_preview(result: FloorplanResult) -> bytes:
-    """PNG bytes: the density map with the plan's rooms drawn over it."""
-    return preview_png(result.density.image, result.plan, result.density.transform)
+def render_preview(result: FloorplanResult, level: int | None = None) -> bytes:
+    """PNG bytes: one level's density map with its rooms drawn over it; ``level`` None: the first one
+    (the only one of a single-storey scan). Multi-storey previews name their level in a corner."""
+    if not result.levels:
+        if level not in (None, 0):
+            raise InputError(f"the result has no level {level}")
+        return preview_png(result.density.image, result.plan, result.density.transform)
+    if level is None:
+        chosen = result.levels[0]
+    else:
+        chosen = next((lv for lv in result.levels if lv.level == level), None)
+        if chosen is None:
+            known = ", ".join(str(lv.level) for lv in result.levels)
+            raise InputError(f"the result has no level {level}; its levels are {known}")
+    label = None
+    if len(result.levels) > 1:
+        label = f"level {chosen.level}"
+        if chosen.floor_z is not None and chosen.ceiling_z is not None:
+            label += f"  floor {chosen.floor_z:.2f} m  ceiling {chosen.ceiling_z:.2f} m"
+    return preview_png(chosen.density.image, chosen.plan, chosen.density.transform, label=label)
 
 
 def with_method(options: FloorplanOptions, method: str) -> FloorplanOptions:

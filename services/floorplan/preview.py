@@ -1,4 +1,5 @@
-"""Preview image: the density map with the room polygons drawn over it (cv2), as PNG bytes."""
+"""Preview image: the density map with the room polygons drawn over it (cv2), as PNG bytes; one per
+level of a multi-storey plan, with an optional caption (the level and its heights) in the top-left corner."""
 
 from __future__ import annotations
 
@@ -19,8 +20,9 @@ def _colour(i: int) -> tuple[int, int, int]:
     return int(b * 255), int(g * 255), int(r * 255)
 
 
-def draw_plan(image: np.ndarray, plan: FloorPlan, transform: PixelTransform) -> np.ndarray:
-    """BGR uint8 picture: ``image`` (H, W) in [0, 1] inverted to dark-on-white, rooms filled lightly and outlined."""
+def draw_plan(image: np.ndarray, plan: FloorPlan, transform: PixelTransform, label: str | None = None) -> np.ndarray:
+    """BGR uint8 picture: ``image`` (H, W) in [0, 1] inverted to dark-on-white, rooms filled lightly and
+    outlined, ``label`` written in the top-left corner."""
     h, w = image.shape
     scale = 1.0
     if max(h, w) < MIN_SIDE:
@@ -48,11 +50,24 @@ def draw_plan(image: np.ndarray, plan: FloorPlan, transform: PixelTransform) -> 
         for p in pts:
             for q in p:
                 cv2.circle(canvas, (int(q[0]), int(q[1])), (thickness + 1) << shift, colour, -1, cv2.LINE_AA, shift)
+    if label:
+        _caption(canvas, label)
     return canvas
 
 
-def preview_png(image: np.ndarray, plan: FloorPlan, transform: PixelTransform) -> bytes:
-    ok, data = cv2.imencode(".png", draw_plan(image, plan, transform))
+def _caption(canvas: np.ndarray, text: str) -> None:
+    """Write ``text`` in black on a white box in the top-left corner of ``canvas`` (in place)."""
+    scale = max(0.4, canvas.shape[1] / 1200)
+    thickness = max(1, round(scale * 1.5))
+    (w, h), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thickness)
+    pad = max(2, round(6 * scale))
+    cv2.rectangle(canvas, (0, 0), (w + 2 * pad, h + base + 2 * pad), (255, 255, 255), -1)
+    cv2.putText(canvas, text, (pad, pad + h), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thickness, cv2.LINE_AA)
+
+
+def preview_png(image: np.ndarray, plan: FloorPlan, transform: PixelTransform, label: str | None = None) -> bytes:
+    """PNG bytes of ``draw_plan``."""
+    ok, data = cv2.imencode(".png", draw_plan(image, plan, transform, label))
     if not ok:
         raise RuntimeError("PNG encoding failed")
     return data.tobytes()

@@ -117,12 +117,17 @@ class ClassicalSegmenter:
     wall_grow_m: float = 0.15
     merge_ratio: float = 0.8
     marker_step_m: float = 0.1
+    free_spaces: tuple[str, ...] = ("scanned", "bridged")
 
     def partitions(self, evidence: Evidence) -> list[tuple[str, np.ndarray]]:
-        """One watershed label image (H, W) int per marker set, of the free space as scanned and, when
-        the evidence has virtual walls, of the free space cut along them; 0 = no room."""
-        out = self._partitions(evidence.interior, evidence, "")
-        if evidence.virtual is not None and evidence.virtual.any():
+        """One watershed label image (H, W) int per marker set and free space: the free space as scanned
+        ("scanned") and, when the evidence has virtual walls, cut along them ("bridged"; in place of
+        the scanned one if that is not asked for); 0 = no room."""
+        bridged = evidence.virtual is not None and bool(evidence.virtual.any())
+        out = []
+        if "scanned" in self.free_spaces or not bridged:
+            out += self._partitions(evidence.interior, evidence, "")
+        if bridged and "bridged" in self.free_spaces:
             out += self._partitions(evidence.interior & ~evidence.virtual, evidence, "bridged ")
         return out
 

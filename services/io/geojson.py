@@ -1,9 +1,12 @@
 """Floor plans as GeoJSON (RFC 7946 structure) in metres in the scan's own frame.
 
 One Feature per room; exterior rings counter-clockwise and holes clockwise; properties
-``area_m2``, ``perimeter_m``, ``vertices``, ``score`` (and ``level`` on multi-storey plans).
-The collection's ``montescan`` member says the coordinates are local metres, not WGS 84, and
-carries the plan's metadata (transform, method settings).
+``area_m2``, ``perimeter_m``, ``vertices``, ``score`` (and ``level``, an integer from 0 at the
+bottom, on multi-storey plans). The collection's ``montescan`` member says the coordinates are
+local metres, not WGS 84, and carries the plan's metadata (transform, method settings); a
+multi-storey plan of the pipeline adds ``levels``: per level its ``level``, ``floor_z`` and
+``ceiling_z`` (metres, z up) and the ``transform`` of its own density map (``transform`` is then
+the first level's).
 """
 
 from __future__ import annotations
@@ -56,8 +59,17 @@ def geojson_to_plan(data: dict[str, Any]) -> FloorPlan:
             if not isinstance(part, Polygon):
                 raise InputError(f"unsupported room geometry {geometry.geom_type}")
             extra = {k: v for k, v in props.items() if k not in RESERVED and k != "room"}
-            rooms.append(Room(part, score=props.get("score"), level=props.get("level"), properties=extra))
+            rooms.append(Room(part, score=props.get("score"), level=_level(props.get("level")), properties=extra))
     return FloorPlan(rooms, metadata=dict(data.get("montescan") or {}))
+
+
+def _level(value: Any) -> int | None:
+    """A room's ``level`` property: None or an integer (an integral float such as 1.0 is accepted)."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not float(value).is_integer():
+        raise InputError(f"a room's level must be an integer, got {value!r}")
+    return int(value)
 
 
 def write_plan(plan: FloorPlan, path: str | Path) -> None:

@@ -77,6 +77,8 @@ def test_alternative_partitions_are_named_and_cover_the_rooms():
     image = draw_map((60, 120), rooms, doors=[((60, 25), (60, 35))])
     evidence = compute_evidence(image, MPP)
     parts = ClassicalSegmenter().partitions(evidence)
-    assert [name for name, _ in parts] == ["watershed@h0.2m", "watershed@h0.3m", "watershed@h0.45m", "watershed@0.5m"]
+    names = ["watershed@h0.2m", "watershed@h0.3m", "watershed@h0.45m", "watershed@0.5m"]
+    assert [name for name, _ in parts] == names + [f"bridged {n}" for n in names]  # the door is bridged
+    assert evidence.virtual[25:36, 58:63].any()
     for _, labels in parts:
         assert labels[30, 35] > 0 and labels[30, 85] > 0 and labels[30, 35] != labels[30, 85]

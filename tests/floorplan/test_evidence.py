@@ -1,0 +1,73 @@
+"""Wall evidence: virtual walls across wall openings, walls from a point cloud's top band."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from services.floorplan.evidence import bridge_openings, compute_evidence, upper_band
+
+
+def _walls(angle_deg: float) -> np.ndarray:
+    """A 160 px square with a wall across it opened over x 80-120 (y 100), a wall along y 140 (a
+    40 px corridor below it), a wall standing on that one at x 60 (two T-junctions) and a wall
+    hanging from the top at x 150 that ends free 40 px above the opened wall (an opening too)."""
+    img = np.zeros((200, 200), np.uint8)
+    cv2.rectangle(img, (20, 20), (180, 180), 1, 3)
+    cv2.line(img, (20, 100), (80, 100), 1, 3)
+    cv2.line(img, (120, 100), (180, 100), 1, 3)
+    cv2.line(img, (20, 140), (180, 140), 1, 3)
+    cv2.line(img, (60, 140), (60, 180), 1, 3)
+    cv2.line(img, (150, 20), (150, 60), 1, 3)
+    rotation = cv2.getRotationMatrix2D((100, 100), angle_deg, 1.0)
+    return cv2.warpAffine(img, rotation, (200, 200), flags=cv2.INTER_NEAREST) > 0
+
+
+@pytest.mark.parametrize("angle", [0.0, 25.0])
+def test_openings_are_bridged_but_corridors_and_junctions_are_not(angle: float) -> None:
+    wall = _walls(angle)
+    bridged = bridge_openings(wall, max_gap_px=50, min_run_px=20)
+    rotation = cv2.getRotationMatrix2D((100, 100), angle, 1.0)
+
+    def at(x: float, y: float) -> bool:
+        u, v = rotation @ np.array([x, y, 1.0])
+        return bool(bridged[int(round(v)) - 1 : int(round(v)) + 2, int(round(u)) - 1 : int(round(u)) + 2].any())
+
+    assert at(100, 100)  # the 40 px opening in the wall line
+    assert at(150, 80)  # a free wall end 40 px from a crossing wall
+    assert not at(100, 120)  # the corridor between two parallel walls stays open...
+    assert not at(60, 120)  # ...and no wall line goes on through a T-junction
+    assert bridged.sum() < 0.02 * bridged.size
+
+
+def test_upper_band_sits_above_furniture_and_below_the_ceiling() -> None:
+    lo, hi = upper_band(0.0, 2.7)
+    assert lo == pytest.approx(2.25) and hi == pytest.approx(2.6)
+    lo, hi = upper_band(10.0, 12.4)  # a low storey: the band stays 0.2 m deep
+    assert lo == pytest.approx(12.1) and hi == pytest.approx(12.3)
+
+
+def test_walls_of_the_top_band_drop_furniture_but_keep_walls() -> None:
+    shape = (80, 80)
+    extent = np.zeros(shape)
+    extent[10:70, 10:12] = extent[10:70, 68:70] = 20  # two walls, floor to ceiling
+    extent[30:50, 30:32] = 15  # a wardrobe's side
+    upper = np.zeros(shape)
+    upper[10:70, 10:12] = upper[10:70, 68:70] = 3
+    density = np.where(extent > 0, 1.0, 0.1)
+    with_band = compute_evidence(density, 0.05, wall_extent=extent, upper_extent=upper)
+    without = compute_evidence(density, 0.05, wall_extent=extent)
+    assert without.wall[40, 30] and not with_band.wall[40, 30]
+    assert with_band.wall[40, 10] and with_band.wall[40, 69]
+
+
+def test_top_band_that_misses_the_walls_is_ignored() -> None:
+    shape = (80, 80)
+    extent = np.zeros(shape)
+    extent[10:70, 10:12] = extent[10:70, 68:70] = 20
+    upper = np.zeros(shape)
+    upper[10:20, 10:12] = 3  # the upper walls went unscanned: only a stub reaches the band
+    density = np.where(extent > 0, 1.0, 0.1)
+    evidence = compute_evidence(density, 0.05, wall_extent=extent, upper_extent=upper)
+    assert evidence.wall[40, 10] and evidence.wall[40, 69]
