@@ -41,12 +41,12 @@ from services.engine.mcts import SearchConfig, SearchResult, mcts
 from services.errors import Cancelled, InputError
 from services.floorplan.classical import classical_rooms
 from services.floorplan.density import DensityMap, density_map, points_bounds
-from services.floorplan.evidence import Evidence, compute_evidence, upper_band, vertical_extent
+from services.floorplan.evidence import Evidence, compute_evidence, dominant_angle, upper_band, vertical_extent
 from services.floorplan.game import SubGame, fit_proposals, objective_for, split_games
 from services.floorplan.levels import HeightHistogram, Storey, building_storeys, storey_mask
 from services.floorplan.metric import ClassicalMetric, SceneMetric
 from services.floorplan.plan import FloorPlan, Room
-from services.floorplan.postprocess import postprocess
+from services.floorplan.postprocess import PostprocessConfig, postprocess
 from services.floorplan.preview import preview_png
 from services.floorplan.proposals import generate_proposals
 from services.floorplan.segments import ClassicalSegmenter, Segmenter
@@ -72,7 +72,9 @@ class FloorplanOptions:
     each proposal alone before the search (warm start); ``up_axis``: the point cloud's up axis
     (default: detected, else z); ``units``: the point cloud's length unit; ``map_yaml``: a ROS
     map.yaml for an image input; ``input_kind``: force "pointcloud" | "density" | "occupancy";
-    ``segmenter``/``metric``: learned replacements of the classical ones; ``device``: torch device.
+    ``segmenter``/``metric``: learned replacements of the classical ones; ``device``: torch device;
+    ``regularise_deg``: snap room edges within this many degrees of the dominant wall directions
+    (post-processing, ``regularise.py``; 0: off).
     """
 
     iterations: int = 500
@@ -92,6 +94,7 @@ class FloorplanOptions:
     final_refine_steps: int = 10
     fit_steps: int = 5
     min_group_iterations: int = 8
+    regularise_deg: float = 8.0
     segmenter: Segmenter | None = None
     metric: SceneMetric | None = None
     device: str | None = None
@@ -109,6 +112,8 @@ class FloorplanOptions:
             raise InputError(f"unknown up axis {self.up_axis!r}; choose one of {', '.join(UP_AXES)}")
         if self.resolution_m is not None and not (math.isfinite(self.resolution_m) and self.resolution_m > 0):
             raise InputError(f"resolution must be a positive number of metres per pixel, got {self.resolution_m}")
+        if not (math.isfinite(self.regularise_deg) and 0 <= self.regularise_deg < 45):
+            raise InputError(f"regularise_deg must be in [0, 45) degrees, got {self.regularise_deg}")
         if self.grouping not in ("overlap", "joint"):
             raise InputError(f"unknown grouping {self.grouping!r} (overlap or joint)")
 
@@ -405,7 +410,9 @@ def _run_level(
     report(Progress("postprocess", 0.95, "cleaning polygons"))
     metric = ClassicalMetric(evidence)
     room_scores = metric.room_scores([rings for rings, _ in selected])
-    cleaned = postprocess([r for r, _ in selected], room_scores, transform)
+    post = PostprocessConfig(regularise_deg=options.regularise_deg)
+    theta = dominant_angle(evidence.wall) if options.regularise_deg > 0 else None
+    cleaned = postprocess([r for r, _ in selected], room_scores, transform, post, theta)
     level = index if multi else None
     plan_rooms = [
         Room(poly, score=round(room_scores[i], 4), level=level, properties={"segment": int(selected[i][1])})
@@ -538,6 +545,7 @@ def _metadata(options: FloorplanOptions, transform: PixelTransform, score: float
         "learning_rate": options.learning_rate,
         "final_refine_steps": options.final_refine_steps,
         "fit_steps": options.fit_steps,
+        "regularise_deg": options.regularise_deg,
         "metric": type(options.metric).__name__ if options.metric else "ClassicalMetric",
         "segmenter": type(options.segmenter).__name__ if options.segmenter else "ClassicalSegmenter",
     }

@@ -2,7 +2,8 @@
 
 In pixels: merge consecutive vertices closer than ``merge_px`` (5 px, as the paper), drop
 straight vertices (turn under ``straight_deg``), repair invalid rings (shapely ``make_valid``,
-``buffer(0)`` as a fallback, keeping the largest part), drop slivers and tiny holes, and cut
+``buffer(0)`` as a fallback, keeping the largest part), snap edges to the dominant wall
+directions (``regularise.py``), drop slivers and tiny holes, and cut
 overlaps between rooms out of the lower-scored room. Then map every vertex through the
 ``PixelTransform`` to metres.
 """
@@ -18,6 +19,7 @@ import shapely
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.validation import make_valid
 
+from services.floorplan.regularise import regularise_rings
 from services.floorplan.transform import PixelTransform
 
 
@@ -28,6 +30,7 @@ class PostprocessConfig:
     min_room_m2: float = 0.4
     min_hole_m2: float = 0.25
     min_thickness_m: float = 0.3
+    regularise_deg: float = 8.0
 
 
 def merge_close_vertices(ring: np.ndarray, merge_px: float) -> np.ndarray:
@@ -104,9 +107,12 @@ def postprocess(
     scores: Sequence[float],
     transform: PixelTransform,
     config: PostprocessConfig = PostprocessConfig(),
+    theta: float | None = None,
 ) -> list[tuple[Polygon, int]]:
     """Clean pixel-space rooms (lists of rings) into valid metric polygons; returns (polygon in metres,
-    index of the input room) for each room kept, in input order."""
+    index of the input room) for each room kept, in input order. ``theta``: the walls' dominant
+    direction (radians, ``evidence.dominant_angle``); edges within ``regularise_deg`` of it or of
+    its normal are snapped onto them (``regularise.py``; None or 0 degrees: off)."""
     mpp = transform.metres_per_pixel
     min_area = config.min_room_m2 / mpp**2
     min_hole = config.min_hole_m2 / mpp**2
@@ -115,6 +121,8 @@ def postprocess(
         kept = clean_rings(rings, config)
         if not kept:
             continue
+        if theta is not None and config.regularise_deg > 0:
+            kept = regularise_rings(kept, theta, config.regularise_deg)
         poly = valid_polygon(kept)
         if poly is None:
             continue

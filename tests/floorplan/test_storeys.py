@@ -168,7 +168,7 @@ def _main_storey_plan(points: np.ndarray, mpp: float) -> list:
 
 def test_single_storey_scan_is_one_level_without_level_properties() -> None:
     scene = generate_scene("s3d-like", 0, 3, scan=ScanSpec(points=(60_000, 60_000), vary=0.5))
-    result = run_floorplan(scene.points, FloorplanOptions(method="classical", resolution_m=0.05))
+    result = run_floorplan(scene.points, FloorplanOptions(method="classical", resolution_m=0.05, regularise_deg=0.0))
     assert len(result.levels) == 1 and result.levels[0].level == 0
     assert result.plan.rooms == result.levels[0].plan.rooms and result.density is result.levels[0].density
     data = plan_to_geojson(result.plan)

@@ -1,0 +1,44 @@
+"""Post-processing: room edges snapped to the dominant wall directions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from services.floorplan.regularise import regularise_ring, regularise_rings
+
+
+def _turns_deg(ring: np.ndarray) -> np.ndarray:
+    a = ring - np.roll(ring, 1, axis=0)
+    b = np.roll(ring, -1, axis=0) - ring
+    return np.degrees(np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], (a * b).sum(1)))
+
+
+def test_near_manhattan_l_shape_gets_exact_right_angles() -> None:
+    ring = np.array([[0, 0], [100, 1.5], [101, 50], [60, 51], [59.5, 80], [-1, 79]], float)
+    out = regularise_ring(ring, theta=0.0)
+    assert len(out) == 6
+    np.testing.assert_allclose(np.abs(_turns_deg(out)), 90.0, atol=1e-6)
+    assert np.abs(out - ring).max() < 2.0  # corners move by a pixel or two, not more
+
+
+def test_rotated_plan_snaps_to_its_own_directions_and_keeps_slanted_walls() -> None:
+    theta = math.radians(20.0)
+    rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+    # A right-angled room with one wall cut at 45 degrees to the others, then rotated by 20 degrees.
+    ring = np.array([[0, 0], [80, 1], [80.5, 40], [50, 70], [0.5, 70]], float) @ rot.T
+    out = regularise_ring(ring, theta=theta)
+    turns = np.sort(np.abs(_turns_deg(out)))
+    np.testing.assert_allclose(turns, [45, 45, 90, 90, 90], atol=0.5)
+
+
+def test_small_offset_steps_merge_into_one_wall() -> None:
+    ring = np.array([[0, 0], [50, 0.5], [100, 1.0], [100, 50], [0, 50]], float)
+    assert len(regularise_ring(ring, theta=0.0)) == 4
+
+
+def test_room_is_kept_when_snapping_would_change_it_much() -> None:
+    # A thin sliver whose snapped edges collapse it: the original comes back untouched.
+    ring = np.array([[0, 0], [100, 3], [0, 5]], float)
+    assert regularise_rings([ring], theta=0.0)[0] is ring
