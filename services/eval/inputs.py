@@ -19,7 +19,14 @@ import numpy as np
 from shapely.errors import GEOSException
 
 from services.errors import InputError
-from services.eval.floorplan import PolygonLike, SceneScore, evaluate_scene, fit_transform, plan_to_pixel_polygons
+from services.eval.floorplan import (
+    PolygonLike,
+    SceneScore,
+    evaluate_plan,
+    evaluate_scene,
+    fit_transform,
+    plan_to_pixel_polygons,
+)
 from services.floorplan.plan import FloorPlan
 from services.floorplan.transform import PixelTransform
 from services.io.geojson import read_plan
@@ -104,7 +111,16 @@ def load_scene(
 def evaluate_files(
     pred_path: str | Path, gt_path: str | Path, size: tuple[int, int] = DEFAULT_SIZE, **options: Any
 ) -> SceneScore:
-    """Score one prediction file against one ground-truth file (see the module doc for formats)."""
+    """Score one prediction file against one ground-truth file (see the module doc for formats).
+    Two GeoJSON plans of which one has storeys (rooms with ``level``) are scored level by level."""
+    if Path(pred_path).suffix == Path(gt_path).suffix == ".geojson":
+        load_scene(pred_path, gt_path, size)  # the same checks as for one storey
+        pred_plan, gt_plan = _read_plan(Path(pred_path)), _read_plan(Path(gt_path))
+        if any(room.level is not None for room in (*pred_plan.rooms, *gt_plan.rooms)):
+            try:
+                return evaluate_plan(pred_plan, gt_plan, name=Path(gt_path).stem, **options)
+            except InputError as exc:
+                raise InputError(f"{pred_path} vs {gt_path}: {exc}") from exc
     pred, gt, frame = load_scene(pred_path, gt_path, size)
     try:
         return evaluate_scene(pred, gt, size=frame, name=Path(gt_path).stem, **options)

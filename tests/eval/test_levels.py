@@ -73,3 +73,14 @@ def test_simulated_two_storey_truth_scores_itself_perfectly_only_per_level() -> 
     assert np.allclose(score.room_ious, 1.0, atol=0.05)
     unlevelled = FloorPlan([Room(r.polygon) for r in truth.rooms], metadata=truth.metadata)
     assert evaluate_plan(unlevelled, unlevelled).correct_rooms == 0  # storeys share one footprint
+
+
+def test_eval_files_score_geojson_storeys_level_by_level(tmp_path) -> None:
+    from services.eval.inputs import evaluate_files
+    from services.io.geojson import write_plan
+
+    write_plan(TRUTH, tmp_path / "gt.geojson")
+    write_plan(plan([0, 0, 1]), tmp_path / "right.geojson")
+    write_plan(plan([1, 1, 0]), tmp_path / "wrong.geojson")
+    assert evaluate_files(tmp_path / "right.geojson", tmp_path / "gt.geojson").correct_rooms == 3
+    assert evaluate_files(tmp_path / "wrong.geojson", tmp_path / "gt.geojson").correct_rooms == 0
