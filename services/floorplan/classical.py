@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.floorplan.evidence import Evidence
-from services.floorplan.proposals import segment_proposals
+from services.floorplan.proposals import MAX_EPS_M, segment_proposals
 from services.floorplan.segments import ClassicalSegmenter, Segment
 
 
@@ -38,7 +38,7 @@ def classical_rooms(evidence: Evidence, config: ClassicalConfig = ClassicalConfi
     rooms: list[list[np.ndarray]] = []
     kept: list[Segment] = []
     for i, seg in enumerate(segments):
-        props = segment_proposals(seg, i, levels=(config.d,))
+        props = segment_proposals(seg, i, levels=(config.d,), max_eps_px=MAX_EPS_M / evidence.metres_per_pixel)
         if props:
             rooms.append(props[0].rings)
             kept.append(seg)

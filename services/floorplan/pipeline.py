@@ -48,7 +48,7 @@ from services.floorplan.metric import ClassicalMetric, SceneMetric
 from services.floorplan.plan import FloorPlan, Room
 from services.floorplan.postprocess import PostprocessConfig, postprocess
 from services.floorplan.preview import preview_png
-from services.floorplan.proposals import generate_proposals
+from services.floorplan.proposals import MAX_EPS_M, generate_proposals
 from services.floorplan.segments import ClassicalSegmenter, Segmenter
 from services.floorplan.transform import PixelTransform
 from services.io.pointcloud import UNITS_TO_METRES as UNITS
@@ -397,7 +397,7 @@ def _run_level(
         check()
         t = time.perf_counter()
         report(Progress("proposals", 0.2, f"{len(segments)} segments"))
-        proposals = generate_proposals(segments)
+        proposals = generate_proposals(segments, max_eps_px=MAX_EPS_M / transform.metres_per_pixel)
         stage("proposals", t)
         stats.update(segments=len(segments), proposals=sum(len(p) for p in proposals))
         check()

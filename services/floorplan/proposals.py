@@ -1,10 +1,12 @@
 """Room proposals: Douglas-Peucker polygonisations of each room segment (paper l.293).
 
 Each segment's contour is simplified with ``eps = d * L`` (``L`` the ring's perimeter) for every
-``d`` in D = {0.04, 0.02, 0.01}; two polygons of the same segment with the same vertex counts are
-duplicates and only the first is kept. Segments with holes (ring corridors, courtyards) give
-proposals with holes: every ring is simplified. Coordinates are pixels (u, v), pixel centres at
-integers; exteriors counter-clockwise and holes clockwise *as seen with y up* (the metric frame).
+``d`` in D = {0.04, 0.02, 0.01}, at most ``MAX_EPS_M`` (the paper's rooms fill a 256 px map; a
+corridor of a 60 m office floor would otherwise be cut down to a few chords); two polygons of
+the same segment with the same vertex counts are duplicates and only the first is kept. Segments
+with holes (ring corridors, courtyards) give proposals with holes: every ring is simplified.
+Coordinates are pixels (u, v), pixel centres at integers; exteriors counter-clockwise and holes
+clockwise *as seen with y up* (the metric frame).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 from services.floorplan.segments import Segment
 
 DP_LEVELS: tuple[float, ...] = (0.04, 0.02, 0.01)
+MAX_EPS_M = 0.5
 
 
 @dataclass
@@ -63,17 +66,24 @@ def segment_rings(mask: np.ndarray, min_hole_px: float = 16.0) -> list[np.ndarra
     return rings
 
 
-def douglas_peucker(ring: np.ndarray, d: float) -> np.ndarray:
-    """``cv2.approxPolyDP`` of a closed ring with ``eps = d * perimeter``; (m, 2) float."""
+def douglas_peucker(ring: np.ndarray, d: float, max_eps_px: float | None = None) -> np.ndarray:
+    """``cv2.approxPolyDP`` of a closed ring with ``eps = min(d * perimeter, max_eps_px)``; (m, 2) float."""
     contour = ring.reshape(-1, 1, 2).astype(np.float32)
     eps = d * cv2.arcLength(contour, True)
+    if max_eps_px is not None:
+        eps = min(eps, max_eps_px)
     return cv2.approxPolyDP(contour, eps, True)[:, 0, :].astype(np.float64)
 
 
 def segment_proposals(
-    segment: Segment, index: int, levels: Sequence[float] = DP_LEVELS, min_hole_px: float = 16.0
+    segment: Segment,
+    index: int,
+    levels: Sequence[float] = DP_LEVELS,
+    min_hole_px: float = 16.0,
+    max_eps_px: float | None = None,
 ) -> list[RoomProposal]:
-    """The DP proposals of one segment, deduplicated by vertex counts (holes too small or degenerate are dropped)."""
+    """The DP proposals of one segment, deduplicated by vertex counts (holes too small or degenerate are
+    dropped); ``max_eps_px``: the cap on eps in pixels (``MAX_EPS_M`` over the map's resolution)."""
     rings = segment_rings(segment.mask, min_hole_px)
     if not rings or len(rings[0]) < 3:
         return []
@@ -82,7 +92,7 @@ def segment_proposals(
     for d in levels:
         simplified = []
         for k, ring in enumerate(rings):
-            poly = douglas_peucker(ring, d)
+            poly = douglas_peucker(ring, d, max_eps_px)
             if len(poly) < 3 or abs(signed_area_uv(poly)) < (min_hole_px if k else 4.0):
                 if k == 0:
                     break
@@ -98,6 +108,8 @@ def segment_proposals(
     return proposals
 
 
-def generate_proposals(segments: Sequence[Segment], levels: Sequence[float] = DP_LEVELS) -> list[list[RoomProposal]]:
-    """Per segment, its list of room proposals."""
-    return [segment_proposals(seg, i, levels) for i, seg in enumerate(segments)]
+def generate_proposals(
+    segments: Sequence[Segment], levels: Sequence[float] = DP_LEVELS, max_eps_px: float | None = None
+) -> list[list[RoomProposal]]:
+    """Per segment, its list of room proposals (``max_eps_px``: see ``segment_proposals``)."""
+    return [segment_proposals(seg, i, levels, max_eps_px=max_eps_px) for i, seg in enumerate(segments)]
