@@ -74,7 +74,9 @@ class FloorplanOptions:
     map.yaml for an image input; ``input_kind``: force "pointcloud" | "density" | "occupancy";
     ``segmenter``/``metric``: learned replacements of the classical ones; ``device``: torch device;
     ``regularise_deg``: snap room edges within this many degrees of the dominant wall directions
-    (post-processing, ``regularise.py``; 0: off).
+    (post-processing, ``regularise.py``; 0: off); ``threads``: torch intra-op threads during the
+    run (the search works on small tensors: more threads only add synchronisation, and on a busy
+    machine they thrash: one s3d-like scene took 5.8 s at 1 thread, 244 s at 2 beside another job).
     """
 
     iterations: int = 500
@@ -95,6 +97,7 @@ class FloorplanOptions:
     fit_steps: int = 5
     min_group_iterations: int = 8
     regularise_deg: float = 8.0
+    threads: int = 1
     segmenter: Segmenter | None = None
     metric: SceneMetric | None = None
     device: str | None = None
@@ -114,6 +117,8 @@ class FloorplanOptions:
             raise InputError(f"resolution must be a positive number of metres per pixel, got {self.resolution_m}")
         if not (math.isfinite(self.regularise_deg) and 0 <= self.regularise_deg < 45):
             raise InputError(f"regularise_deg must be in [0, 45) degrees, got {self.regularise_deg}")
+        if not 1 <= self.threads <= 256:
+            raise InputError(f"threads must be between 1 and 256, got {self.threads}")
         if self.grouping not in ("overlap", "joint"):
             raise InputError(f"unknown grouping {self.grouping!r} (overlap or joint)")
 
@@ -324,6 +329,20 @@ def run_floorplan(
     LimitExceeded, Cancelled."""
     options = options or FloorplanOptions()
     options.validate()
+    previous = torch.get_num_threads()
+    torch.set_num_threads(options.threads)
+    try:
+        return _run_floorplan(source, options, progress, cancelled)
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _run_floorplan(
+    source: Path | str | np.ndarray,
+    options: FloorplanOptions,
+    progress: ProgressFn | None,
+    cancelled: Callable[[], bool] | None,
+) -> FloorplanResult:
     report = progress or (lambda p: None)
 
     def check() -> None:

@@ -122,6 +122,8 @@ def test_progress_and_cancellation():
         (np.zeros((4,)), FloorplanOptions(), "unsupported"),
         (np.ones((64, 64)), FloorplanOptions(method="magic"), "unknown method"),
         (np.ones((64, 64)), FloorplanOptions(iterations=0), "iterations"),
+        (np.ones((64, 64)), FloorplanOptions(threads=0), "threads"),
+        (np.ones((64, 64)), FloorplanOptions(regularise_deg=50.0), "regularise_deg"),
     ],
 )
 def test_bad_inputs_raise_input_errors(source, options, message):
@@ -129,3 +131,16 @@ def test_bad_inputs_raise_input_errors(source, options, message):
 
     with pytest.raises(InputError, match=message):
         run_floorplan(source, options)
+
+
+def test_run_restores_the_callers_torch_threads():
+    import torch
+
+    image, _ = three_rooms()
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        result = run_floorplan(image, FloorplanOptions(method="mcts", iterations=10, resolution_m=MPP, threads=1))
+        assert result.plan.rooms and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
