@@ -46,7 +46,13 @@ class Settings(BaseSettings):
     webhook_retry_base_s: float = Field(5.0, description="First retry delay; doubles per attempt, with jitter.")
     webhook_max_response_bytes: int = Field(65536, description="Largest webhook response body read.")
 
-    torch_threads: int = Field(0, description="Torch threads per worker process; 0: cores / worker concurrency.")
+    torch_threads: int = Field(
+        0,
+        description=(
+            "Torch threads per worker process (the floor-plan search itself runs single-threaded: "
+            "FloorplanOptions.threads); 0: cores / worker concurrency."
+        ),
+    )
 
     mcts_iterations: int = Field(500, description="Default MCTS iterations (the paper's N).")
     mcts_seconds: float = Field(120.0, description="Default wall-clock budget of one search.")
