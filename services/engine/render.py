@@ -18,7 +18,8 @@ soft sign still carries gradients across the box. Raise ``unit`` for softer edge
 makes unit-square coordinates of a 256 px map, the paper's density-map size).
 The winding is evaluated only inside each polygon's
 bounding box grown by ``pad`` pixels (zero elsewhere), batched over polygons in memory-bounded
-chunks, with a hand-written backward pass (the rasteriser is the inner loop of refinement).
+chunks (a polygon too large for one chunk is evaluated in row bands), with a hand-written
+backward pass (the rasteriser is the inner loop of refinement).
 """
 
 from __future__ import annotations
@@ -277,7 +278,11 @@ def rasterize_boxes(
         ring_b = nxt if ring_a is padded else nxt[ridx]
         gv = (t0[local, None] + torch.arange(ch, device=dev)).to(dtype)  # (Rc, ch)
         gu = (l0[local, None] + torch.arange(cw, device=dev)).to(dtype)  # (Rc, cw)
-        wind = _SoftWinding.apply(ring_a, ring_b, gu, gv, c)  # (Rc, ch, cw)
+        # One polygon alone can exceed the budget (a corridor of a large floor): evaluate it in row bands.
+        band = max(1, CHUNK_ELEMENTS // max(1, len(rings) * n_edges * cw))
+        wind = torch.cat(
+            [_SoftWinding.apply(ring_a, ring_b, gu, gv[:, r : r + band], c) for r in range(0, ch, band)], dim=1
+        )  # (Rc, ch, cw)
         wind = wind * (ring_sign[ridx] / (2.0 * math.pi))[:, None, None]
         poly = wind if len(rings) == len(chunk) else wind.new_zeros(len(chunk), ch, cw).index_add(0, local, wind)
         rows = torch.arange(ch, device=dev)[None, :] + t0[:, None]
