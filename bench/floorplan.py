@@ -16,7 +16,7 @@ Time: wall-clock seconds per scene (median, p90). Memory: peak growth of the res
 during one scene (max over scenes; NumPy, PyTorch and Python allocations alike).
 
     .venv/bin/python bench/floorplan.py [--preset NAME] [--count 20] [--seed 0] [--data DIR]
-        [--methods classical,dp,mcts,full] [--iterations 500] [--real-maps [DIR]] [--out PATH]
+        [--methods classical,dp,mcts,full] [--iterations 500] [--seconds S] [--real-maps [DIR]] [--out PATH]
 
 Prints a table and writes bench/results/floorplan_<preset>.json (or ``--out``).
 """
@@ -288,6 +288,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--data", type=Path, help="folder of simulated scenes (STEM.ply + STEM.geojson)")
     parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help="comma-separated method names")
     parser.add_argument("--iterations", type=int, default=500, help="MCTS iterations per scene")
+    parser.add_argument("--seconds", type=float, help="wall-clock budget of each search (FloorplanOptions.seconds)")
     parser.add_argument(
         "--real-maps",
         nargs="?",
@@ -306,8 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.count < 1 or args.iterations < 1:
         raise InputError("--count and --iterations must be >= 1")
     names = [m.strip() for m in args.methods.split(",") if m.strip()]
-    methods = build_methods(names, args.iterations, args.seed)
-    map_methods = build_methods(names, args.iterations, args.seed, resolution_m=MAP_RESOLUTION_M)
+    budget = {} if args.seconds is None else {"seconds": args.seconds}
+    methods = build_methods(names, args.iterations, args.seed, **budget)
+    map_methods = build_methods(names, args.iterations, args.seed, resolution_m=MAP_RESOLUTION_M, **budget)
     rows: list[dict[str, Any]] = []
     notes: list[str] = []
     with tempfile.TemporaryDirectory(prefix="montescan-bench-") as tmp:
