@@ -18,7 +18,7 @@ scores a plan by two IoU-like terms in [0, 1]:
   split in two (the split line crosses free floor) from the true room, and pulls edges onto walls.
 
 f = (1 - beta) * region + beta * boundary - rho * necked - rho_walls * inner_walls, two shape checks
-without gradient (``shape_penalties``): rooms that an erosion by half a door width splits into
+without gradient (``shape_penalties``): rooms that an erosion by half a wide opening splits into
 lobes, and walls inside a room's interior. Two rooms joined through a door explain the free floor
 about as well as the rooms apart; these priors tell them apart (the learned network would learn
 them from data). It behaves like an IoU (1 for a plan whose rooms exactly
@@ -68,7 +68,7 @@ class ClassicalMetric:
     rho: float = 0.15
     rho_walls: float = 0.5
     inner_m: float = 0.1
-    neck_m: float = 0.9
+    neck_m: float = 1.3
     lobe_m2: float = 0.5
     device: torch.device | str = "cpu"
 
@@ -101,7 +101,8 @@ class ClassicalMetric:
         """Two no-gradient room-shape checks on the hard labels of F, each a mean over rooms in [0, 1]:
 
         - necked: the room falls apart into several lobes of at least ``lobe_m2`` when eroded by
-          ``neck_m / 2`` (rooms joined through a door-sized neck);
+          ``neck_m / 2`` (rooms joined through a door or an opening up to ``neck_m`` wide; 1.3 m
+          scored best of 0.9 / 1.3 / 1.6 on s3d-like and s3d-plans);
         - inner walls: wall pixels (not clutter) strictly inside the room (eroded by ``inner_m``)
           per pixel of its outline, capped at 1 (a room drawn across the wall between two rooms).
         """

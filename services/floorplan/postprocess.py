@@ -29,7 +29,7 @@ class PostprocessConfig:
     straight_deg: float = 4.0
     min_room_m2: float = 0.4
     min_hole_m2: float = 0.25
-    min_thickness_m: float = 0.3
+    min_thickness_m: float = 1.0
     regularise_deg: float = 8.0
 
 
