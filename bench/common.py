@@ -6,6 +6,7 @@ import resource
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -90,3 +91,14 @@ def timed(fn, *args, **kwargs):
         result = fn(*args, **kwargs)
         seconds = time.perf_counter() - start
     return result, seconds, memory.peak_bytes
+
+
+def run_main(main: Callable[[], int], script: str) -> None:
+    """Exit with ``main()``'s status; a MonteScanError becomes a one-line message and its exit code."""
+    from services.errors import MonteScanError  # noqa: PLC0415 - callers put the repo on sys.path first
+
+    try:
+        sys.exit(main())
+    except MonteScanError as exc:
+        print(f"{script}: error: {exc}", file=sys.stderr)
+        sys.exit(exc.exit_code)

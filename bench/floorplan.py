@@ -37,8 +37,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.common import RESULTS, ROOT, max_rss_bytes, seconds_summary, timed  # noqa: E402
-from services.errors import InputError, MonteScanError  # noqa: E402
+from bench.common import RESULTS, ROOT, max_rss_bytes, run_main, seconds_summary, timed  # noqa: E402
+from services.errors import InputError  # noqa: E402
 from services.eval.floorplan import SceneScore, aggregate, evaluate_masks, evaluate_plan  # noqa: E402
 from services.eval.masks import labels_from_masks, rasterise, room_labels_from_png  # noqa: E402
 from services.eval.segmentation import bormann_scores  # noqa: E402
@@ -361,8 +361,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except MonteScanError as exc:
-        print(f"bench/floorplan.py: error: {exc}", file=sys.stderr)
-        sys.exit(exc.exit_code)
+    run_main(main, "bench/floorplan.py")

@@ -48,8 +48,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.common import RESULTS, ROOT  # noqa: E402
-from services.errors import InputError, MonteScanError  # noqa: E402
+from bench.common import RESULTS, ROOT, run_main  # noqa: E402
+from services.errors import InputError  # noqa: E402
 
 REAL_MAPS = ROOT.parent / "shared" / "real_data" / "occupancy_maps"
 MAP_RESOLUTION_M = 0.05  # the occupancy maps' resolution (their README)
@@ -334,8 +334,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except MonteScanError as exc:
-        print(f"bench/scaling.py: error: {exc}", file=sys.stderr)
-        sys.exit(exc.exit_code)
+    run_main(main, "bench/scaling.py")
