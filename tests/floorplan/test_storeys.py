@@ -13,11 +13,11 @@ from cli.main import main
 from services.errors import InputError
 from services.eval.floorplan import evaluate_plan
 from services.floorplan.classical import classical_rooms
-from services.floorplan.density import density_map
+from services.floorplan.density import density_map, points_bounds
 from services.floorplan.evidence import compute_evidence, upper_band, vertical_extent
 from services.floorplan.levels import building_storeys, detect_storeys, floor_and_ceiling, storey_mask
 from services.floorplan.metric import ClassicalMetric
-from services.floorplan.pipeline import FloorplanOptions, render_preview, run_floorplan
+from services.floorplan.pipeline import SMALL_SCENE_M, FloorplanOptions, render_preview, run_floorplan
 from services.floorplan.postprocess import postprocess
 from services.io.geojson import geojson_to_plan, plan_to_geojson
 from services.sim.scan import ScanSpec
@@ -55,7 +55,10 @@ def test_each_level_is_mapped_from_its_own_storey_points(building) -> None:
     for level, storey in zip(result.levels, storeys, strict=True):
         inside = storey_mask(z, storey)
         assert level.density.points == int(inside.sum())
-        expected = density_map(scene.points[inside].astype(np.float64), size=256).transform
+        pts = scene.points[inside].astype(np.float64)
+        xmin, ymin, xmax, ymax = points_bounds(pts)
+        small = max(xmax - xmin, ymax - ymin) <= SMALL_SCENE_M  # the pipeline's framing rule
+        expected = (density_map(pts, size=256) if small else density_map(pts, resolution_m=0.05)).transform
         assert level.density.transform == expected
     assert result.density is result.levels[0].density
 
@@ -103,7 +106,8 @@ def test_geojson_keeps_levels_and_lists_the_storeys(building) -> None:
 def test_one_preview_per_level(building) -> None:
     _, result, _ = building
     images = [cv2.imdecode(np.frombuffer(render_preview(result, level=k), np.uint8), cv2.IMREAD_COLOR) for k in (0, 1)]
-    assert all(image is not None and image.shape[0] >= 512 for image in images)
+    assert all(image is not None for image in images)
+    assert all(image.shape[0] >= lv.density.image.shape[0] for image, lv in zip(images, result.levels, strict=True))
     assert render_preview(result) == render_preview(result, level=0)
     assert not np.array_equal(images[0], images[1])
     with pytest.raises(InputError, match="no level 2"):
