@@ -21,7 +21,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "level instead, named after it with _L0, _L1, ... (plan.png -> plan_L0.png, plan_L1.png)",
     )
     parser.add_argument("--iterations", type=int, default=None, help="MCTS iterations N (default: settings, 500)")
-    parser.add_argument("--seconds", type=float, default=None, help="wall-clock budget of the search")
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=None,
+        help="wall-clock budget of the search (default: MONTESCAN_MCTS_SECONDS, 90)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--method", choices=("full", "mcts", "dp", "classical"), default="full")
     parser.add_argument("--up-axis", choices=("x", "y", "z", "-x", "-y", "-z"), default=None)
@@ -82,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     settings = get_settings()
     options = FloorplanOptions(
         iterations=args.iterations if args.iterations is not None else settings.mcts_iterations,
-        seconds=args.seconds,
+        seconds=args.seconds if args.seconds is not None else settings.mcts_seconds,
         seed=args.seed,
         method=args.method,
         up_axis=args.up_axis,

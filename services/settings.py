@@ -55,7 +55,10 @@ class Settings(BaseSettings):
     )
 
     mcts_iterations: int = Field(500, description="Default MCTS iterations (the paper's N).")
-    mcts_seconds: float = Field(120.0, description="Default wall-clock budget of one search.")
+    mcts_seconds: float = Field(
+        90.0,
+        description="Default wall-clock budget of one search (CLI and API; a 46-room office floor then ends in ~65 s).",
+    )
     resolution_m: float = Field(0.05, description="Default density-map resolution, metres per pixel.")
 
     def resolved_database_url(self) -> str:

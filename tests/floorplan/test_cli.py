@@ -28,6 +28,7 @@ def test_floorplan_cli_writes_geojson_and_preview(tmp_path, capsys):
     data = json.loads(out.read_text())
     assert data["type"] == "FeatureCollection" and len(data["features"]) == 2
     assert data["montescan"]["settings"]["iterations"] == 20
+    assert data["montescan"]["settings"]["seconds"] == 90.0  # the search's default time budget
     assert png.read_bytes()[:4] == b"\x89PNG"
     printed = capsys.readouterr().out
     assert "rooms: 2" in printed and "time:" in printed
