@@ -34,6 +34,7 @@ class EvidenceConfig:
     max_opening_m: float = 2.5  # bridge wall openings up to this width (virtual walls); 0: off
     virtual_wall: float = 0.5
     min_wall_run_m: float = 0.6
+    corner_m: float = 0.1  # a wall run ending this close to a crossing wall is a corner, not an opening
     wall_min_extent_m: float = 0.2
     upper_reach_m: float = 0.1
     upper_min_coverage: float = 0.5
@@ -50,7 +51,8 @@ class Evidence:
     ``interior``: ``free`` with small holes (furniture, clutter) filled, the area rooms should cover;
     ``footprint``: the scanned area; ``wall_soft``: blurred wall evidence in [0, 1] used to score
     room boundaries; ``virtual``: bridges across wall openings (doors, wide openings) between
-    collinear wall pieces, the room separations a person draws where there is no wall.
+    collinear wall pieces, the room separations a person draws where there is no wall;
+    ``direction``: the long walls' dominant direction modulo 90 degrees (radians, ``dominant_angle``).
     """
 
     density: np.ndarray
@@ -61,6 +63,7 @@ class Evidence:
     wall_soft: np.ndarray
     metres_per_pixel: float
     virtual: np.ndarray | None = None
+    direction: float = 0.0
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -137,14 +140,17 @@ def _row_bridges(wall: np.ndarray, max_gap_px: float, min_run_px: float, corner_
     return inside & (right - left - 1 <= max_gap_px) & ends
 
 
-def bridge_openings(wall: np.ndarray, max_gap_px: float, min_run_px: float, corner_px: float = 2.0) -> np.ndarray:
+def bridge_openings(
+    wall: np.ndarray, max_gap_px: float, min_run_px: float, corner_px: float = 2.0, theta: float | None = None
+) -> np.ndarray:
     """Virtual walls: gaps of up to ``max_gap_px`` in a wall line (a wall run of at least ``min_run_px``
     on one side, a wall on the other), along the two dominant wall directions; bridging pixels only.
     A run ending within ``corner_px`` of a crossing wall is a corner or a T-junction, not an opening.
-    Two parallel walls (a corridor) are never bridged: neither runs across the gap between them."""
+    Two parallel walls (a corridor) are never bridged: neither runs across the gap between them.
+    ``theta``: the dominant direction (default: ``dominant_angle(wall)``)."""
     if not wall.any():
         return np.zeros_like(wall, dtype=bool)
-    theta = dominant_angle(wall)
+    theta = dominant_angle(wall) if theta is None else theta
     h, w = wall.shape
     size = int(np.ceil(np.hypot(h, w))) + 2
     bridged = np.zeros(wall.shape, bool)
@@ -284,8 +290,12 @@ def compute_evidence(
     free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_OPEN, _disk(0.5)).astype(bool)
     structural = long_walls(wall, config.structural_wall_m / mpp)
     interior = fill_small_holes(free, filled_px) & ~structural
+    direction = dominant_angle(structural)
     virtual = (
-        bridge_openings(structural, config.max_opening_m / mpp, config.min_wall_run_m / mpp, 0.1 / mpp) & interior
+        bridge_openings(
+            structural, config.max_opening_m / mpp, config.min_wall_run_m / mpp, config.corner_m / mpp, direction
+        )
+        & interior
         if config.max_opening_m > 0
         else None
     )
@@ -304,4 +314,5 @@ def compute_evidence(
         wall_soft=wall_soft.astype(np.float32),
         metres_per_pixel=mpp,
         virtual=virtual,
+        direction=direction,
     )

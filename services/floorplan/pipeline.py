@@ -41,7 +41,7 @@ from services.engine.mcts import SearchConfig, SearchResult, mcts
 from services.errors import Cancelled, InputError
 from services.floorplan.classical import classical_rooms
 from services.floorplan.density import DensityMap, density_map, points_bounds
-from services.floorplan.evidence import Evidence, compute_evidence, dominant_angle, upper_band, vertical_extent
+from services.floorplan.evidence import Evidence, compute_evidence, upper_band, vertical_extent
 from services.floorplan.game import SubGame, fit_proposals, objective_for, split_games
 from services.floorplan.levels import HeightHistogram, Storey, building_storeys, storey_mask
 from services.floorplan.metric import ClassicalMetric, SceneMetric
@@ -430,7 +430,7 @@ def _run_level(
     metric = ClassicalMetric(evidence)
     room_scores = metric.room_scores([rings for rings, _ in selected])
     post = PostprocessConfig(regularise_deg=options.regularise_deg)
-    theta = dominant_angle(evidence.wall) if options.regularise_deg > 0 else None
+    theta = evidence.direction if options.regularise_deg > 0 else None
     cleaned = postprocess([r for r, _ in selected], room_scores, transform, post, theta)
     level = index if multi else None
     plan_rooms = [
