@@ -39,6 +39,7 @@ class EvidenceConfig:
     upper_reach_m: float = 0.1
     upper_min_coverage: float = 0.5
     wall_closing_m: float = 0.08
+    dotted_gap_m: float = 0.25  # join collinear wall pieces this close along the dominant directions; 0: off
     max_footprint_hole_m2: float = 12.0
 
 
@@ -120,21 +121,49 @@ def dominant_angle(wall: np.ndarray) -> float:
     return float(mean % (np.pi / 2))
 
 
+def line_kernel(length_px: float, angle: float) -> np.ndarray:
+    """A one-pixel line of ``length_px`` through the centre of a square kernel, at ``angle`` (radians)."""
+    half = max(1, int(round(length_px / 2)))
+    kernel = np.zeros((2 * half + 1, 2 * half + 1), np.uint8)
+    du, dv = half * np.cos(angle), half * np.sin(angle)
+    cv2.line(kernel, (int(round(half - du)), int(round(half - dv))), (int(round(half + du)), int(round(half + dv))), 1)
+    return kernel
+
+
+def join_dotted_walls(wall: np.ndarray, gap_px: float, min_run_px: float, theta: float) -> np.ndarray:
+    """``wall`` (H, W) bool with gaps of up to ``gap_px`` closed along the directions ``theta`` and
+    ``theta + pi/2``, where the closed line is a straight run of at least ``min_run_px``: walls far from
+    every station are sampled as dotted lines. Closing along the wall joins the dots without growing the
+    wall sideways or closing doors wider than the gap; the run test keeps the stair steps of slanted
+    walls and clutter as they were."""
+    src = wall.astype(np.uint8)
+    joined = wall.copy()
+    for angle in (theta, theta + np.pi / 2):
+        closed = cv2.morphologyEx(src, cv2.MORPH_CLOSE, line_kernel(gap_px, angle))
+        joined |= cv2.morphologyEx(closed, cv2.MORPH_OPEN, line_kernel(min_run_px, angle)) > 0
+    return joined
+
+
 def _row_bridges(wall: np.ndarray, max_gap_px: float, min_run_px: float, corner_px: float) -> np.ndarray:
     """Row gaps of at most ``max_gap_px`` between two wall pixels of which at least one is the free
     end of a wall along the row: part of a row run of ``min_run_px``, not of a column run (at a
-    T-junction the wall along the row ends in a crossing wall, and its line does not go on): (H, W) bool."""
-    run = max(3, int(round(min_run_px)))
+    T-junction the wall along the row ends in a crossing wall, and its line does not go on). The
+    other side may be the end of a crossing wall that stops up to ``corner_px`` short of the row
+    (a wall drawn one pixel shorter than its neighbour): (H, W) bool."""
+    run = max(3, int(round(min_run_px))) | 1  # odd kernels: an even one shifts the opening by a pixel
+    corner = max(1, int(round(corner_px)))
     src = wall.astype(np.uint8)
     along = cv2.morphologyEx(src, cv2.MORPH_OPEN, np.ones((1, run), np.uint8)) > 0
     across = cv2.morphologyEx(src, cv2.MORPH_OPEN, np.ones((run, 1), np.uint8))
-    reach = 2 * max(1, int(round(corner_px))) + 1  # a corner's end pixel may stick out past the crossing wall
+    reach = 2 * corner + 1  # a corner's end pixel may stick out past the crossing wall
     free_end = along & ~(cv2.dilate(across, np.ones((3, reach), np.uint8)) > 0)
+    free_end = cv2.dilate(free_end.astype(np.uint8), np.ones((1, 3), np.uint8)) > 0  # the run's last pixel
+    target = wall | (cv2.dilate(across, np.ones((2 * corner + 1, 1), np.uint8)) > 0)
     h, w = wall.shape
     cols = np.broadcast_to(np.arange(w), (h, w))
-    left = np.maximum.accumulate(np.where(wall, cols, -1), axis=1)
-    right = np.minimum.accumulate(np.where(wall, cols, w)[:, ::-1], axis=1)[:, ::-1]
-    inside = (left >= 0) & (right < w) & ~wall
+    left = np.maximum.accumulate(np.where(target, cols, -1), axis=1)
+    right = np.minimum.accumulate(np.where(target, cols, w)[:, ::-1], axis=1)[:, ::-1]
+    inside = (left >= 0) & (right < w) & ~target
     rows = np.broadcast_to(np.arange(h)[:, None], (h, w))
     ends = free_end[rows, np.clip(left, 0, w - 1)] | free_end[rows, np.clip(right, 0, w - 1)]
     return inside & (right - left - 1 <= max_gap_px) & ends
@@ -287,10 +316,15 @@ def compute_evidence(
             footprint = enclosed | footprint
         free = footprint & ~wall
     density = np.clip(image / max(level, 1e-12), 0.0, 1.0)
-    free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_OPEN, _disk(0.5)).astype(bool)
     structural = long_walls(wall, config.structural_wall_m / mpp)
-    interior = fill_small_holes(free, filled_px) & ~structural
     direction = dominant_angle(structural)
+    if config.dotted_gap_m > 0 and known_free is None:  # occupancy maps draw walls as solid lines
+        joined = join_dotted_walls(wall, config.dotted_gap_m / mpp, config.min_wall_run_m / mpp, direction)
+        free &= ~joined
+        wall = joined
+        structural = long_walls(wall, config.structural_wall_m / mpp)
+    free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_OPEN, _disk(0.5)).astype(bool)
+    interior = fill_small_holes(free, filled_px) & ~structural
     virtual = (
         bridge_openings(
             structural, config.max_opening_m / mpp, config.min_wall_run_m / mpp, config.corner_m / mpp, direction

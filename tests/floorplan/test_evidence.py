@@ -1,4 +1,4 @@
-"""Wall evidence: virtual walls across wall openings, walls from a point cloud's top band."""
+"""Wall evidence: virtual walls across wall openings, dotted walls, walls from a point cloud's top band."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from services.floorplan.evidence import bridge_openings, compute_evidence, upper_band
+from services.floorplan.evidence import bridge_openings, compute_evidence, join_dotted_walls, upper_band
 
 
 def _walls(angle_deg: float) -> np.ndarray:
@@ -39,6 +39,33 @@ def test_openings_are_bridged_but_corridors_and_junctions_are_not(angle: float) 
     assert not at(100, 120)  # the corridor between two parallel walls stays open...
     assert not at(60, 120)  # ...and no wall line goes on through a T-junction
     assert bridged.sum() < 0.02 * bridged.size
+
+
+@pytest.mark.parametrize("stub_px", [16, 17])
+def test_open_front_of_a_cubicle_is_bridged(stub_px: int) -> None:
+    """A cubicle "]" open at the top: the stub of its right wall ends free, and the left wall stops
+    a pixel short of the stub's row (as on the real map lab_a). Even and odd stub lengths alike."""
+    wall = np.zeros((120, 160), bool)
+    wall[40:100, 20:24] = True  # left wall, top at row 40
+    wall[39:42, 120 - stub_px : 120] = True  # the stub, rows 39-41
+    wall[39:100, 120:124] = True  # right wall
+    wall[96:100, 20:124] = True  # back wall
+    bridged = bridge_openings(wall, max_gap_px=100, min_run_px=12, corner_px=2, theta=0.0)
+    assert bridged[39:42, 30 : 110 - stub_px].all(axis=1).any()  # the front is closed on one row at least
+    assert not bridged[50:90, 30:110].any()  # and nothing inside the cubicle
+
+
+def test_dotted_walls_are_joined_along_the_walls_only() -> None:
+    wall = np.zeros((100, 200), bool)
+    wall[50, 10:190:4] = True  # a wall sampled every 4 px (3 px gaps)
+    wall[50, 100:116] = False  # a 16 px door
+    rr = np.arange(56, 96)
+    wall[rr, rr + 40] = True  # a diagonal (slanted) wall below it
+    joined = join_dotted_walls(wall, gap_px=5, min_run_px=12, theta=0.0)
+    assert joined[50, 10:98].all() and joined[50, 118:186].all()
+    assert not joined[50, 101:115].any()  # the door stays open
+    assert not joined[[49, 51]].any()  # the wall does not grow sideways
+    assert (joined[56:] == wall[56:]).all()  # a slanted wall is left as it was
 
 
 def test_upper_band_sits_above_furniture_and_below_the_ceiling() -> None:
