@@ -3,8 +3,8 @@
 In pixels: merge consecutive vertices closer than ``merge_px`` (5 px, as the paper), drop
 straight vertices (turn under ``straight_deg``), repair invalid rings (shapely ``make_valid``,
 ``buffer(0)`` as a fallback, keeping the largest part), snap edges to the dominant wall
-directions (``regularise.py``), drop slivers and tiny holes, and cut
-overlaps between rooms out of the lower-scored room. Then map every vertex through the
+directions (``regularise.py``), complete rooms through unscanned corners (``complete.py``), drop
+slivers and tiny holes, and cut overlaps between rooms out of the lower-scored room. Then map every vertex through the
 ``PixelTransform`` to metres.
 """
 
@@ -19,6 +19,7 @@ import shapely
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.validation import make_valid
 
+from services.floorplan.complete import complete_rooms
 from services.floorplan.regularise import regularise_rings
 from services.floorplan.transform import PixelTransform
 
@@ -31,6 +32,7 @@ class PostprocessConfig:
     min_hole_m2: float = 0.25
     min_thickness_m: float = 1.0
     regularise_deg: float = 8.0
+    complete: bool = True
 
 
 def merge_close_vertices(ring: np.ndarray, merge_px: float) -> np.ndarray:
@@ -108,11 +110,13 @@ def postprocess(
     transform: PixelTransform,
     config: PostprocessConfig = PostprocessConfig(),
     theta: float | None = None,
+    wall: np.ndarray | None = None,
 ) -> list[tuple[Polygon, int]]:
     """Clean pixel-space rooms (lists of rings) into valid metric polygons; returns (polygon in metres,
     index of the input room) for each room kept, in input order. ``theta``: the walls' dominant
     direction (radians, ``evidence.dominant_angle``); edges within ``regularise_deg`` of it or of
-    its normal are snapped onto them (``regularise.py``; None or 0 degrees: off)."""
+    its normal are snapped onto them (``regularise.py``; None or 0 degrees: off). ``wall`` (H, W)
+    bool wall evidence: with ``theta``, rooms are completed through unscanned corners (``complete.py``)."""
     mpp = transform.metres_per_pixel
     min_area = config.min_room_m2 / mpp**2
     min_hole = config.min_hole_m2 / mpp**2
@@ -129,6 +133,9 @@ def postprocess(
         holes = [h for h in poly.interiors if Polygon(h).area >= min_hole]
         poly = Polygon(poly.exterior, holes)
         cleaned.append((i, poly))
+    if config.complete and wall is not None and theta is not None and cleaned:
+        completed = complete_rooms([poly for _, poly in cleaned], wall, theta)
+        cleaned = [(i, poly) for (i, _), poly in zip(cleaned, completed, strict=True)]
     # Overlaps: the lower-scored room gives the shared area up.
     order = sorted(range(len(cleaned)), key=lambda k: -scores[cleaned[k][0]])
     for rank, k in enumerate(order):
