@@ -107,18 +107,32 @@ def long_walls(wall: np.ndarray, min_extent_px: float) -> np.ndarray:
     return keep[labels]
 
 
-def dominant_angle(wall: np.ndarray) -> float:
+def dominant_angle(wall: np.ndarray, window_deg: float = 12.0, rounds: int = 4) -> float:
     """The walls' dominant direction modulo 90 degrees (radians in [0, pi/2)), from the gradient
-    orientations of the blurred wall mask (weighted by gradient magnitude)."""
+    orientations of the blurred wall mask (modulo 90 degrees, weighted by gradient magnitude): the
+    peak of their histogram smoothed over ``window_deg``, then ``rounds`` times the weighted circular
+    mean of the orientations within ``window_deg`` of the estimate. Slanted walls form peaks of their
+    own and do not pull the main direction off; the raster's stair steps average out around it."""
     blurred = cv2.GaussianBlur(wall.astype(np.float32), (0, 0), 1.5)
     gx = cv2.Sobel(blurred, cv2.CV_32F, 1, 0)
     gy = cv2.Sobel(blurred, cv2.CV_32F, 0, 1)
     mag = np.hypot(gx, gy)
-    if mag.sum() <= 0:
+    strong = mag > 1e-3 * max(float(mag.max()), 1e-12)
+    if not strong.any():
         return 0.0
-    quad = 4.0 * np.arctan2(gy, gx)  # orientations modulo 90 degrees as an angle on the circle
-    mean = np.arctan2((mag * np.sin(quad)).sum(), (mag * np.cos(quad)).sum()) / 4.0
-    return float(mean % (np.pi / 2))
+    weights = mag[strong].astype(np.float64)
+    quad = np.degrees(np.arctan2(gy[strong], gx[strong])) % 90.0  # orientation modulo 90 degrees
+    hist = np.bincount(np.minimum(quad.astype(int), 89), weights, minlength=90)
+    half = int(window_deg)
+    smooth = np.convolve(np.concatenate([hist[-half:], hist, hist[:half]]), np.ones(2 * half + 1), mode="valid")
+    estimate = float(np.argmax(smooth)) + 0.5
+    for _ in range(rounds):
+        delta = (quad - estimate + 45.0) % 90.0 - 45.0
+        near = np.abs(delta) <= window_deg
+        if not near.any():
+            break
+        estimate += float(np.average(delta[near], weights=weights[near]))
+    return float(np.radians(estimate % 90.0))
 
 
 def line_kernel(length_px: float, angle: float) -> np.ndarray:

@@ -32,6 +32,7 @@ class PostprocessConfig:
     min_hole_m2: float = 0.25
     min_thickness_m: float = 1.0
     regularise_deg: float = 8.0
+    chamfer_m: float = 0.4
     complete: bool = True
 
 
@@ -126,7 +127,7 @@ def postprocess(
         if not kept:
             continue
         if theta is not None and config.regularise_deg > 0:
-            kept = regularise_rings(kept, theta, config.regularise_deg)
+            kept = regularise_rings(kept, theta, config.regularise_deg, wall=wall, chamfer_px=config.chamfer_m / mpp)
         poly = valid_polygon(kept)
         if poly is None:
             continue

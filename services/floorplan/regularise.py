@@ -3,10 +3,14 @@
 Douglas-Peucker on a raster contour and gradient refinement leave edges a degree or two off the
 walls they follow; a corner between two such edges is then a few degrees off too. Each edge
 within ``tolerance_deg`` of a dominant direction (``evidence.dominant_angle``: theta and
-theta + 90 degrees) is turned onto it about its midpoint; other edges (slanted walls) keep their
-own direction. Vertices become the intersections of consecutive edge lines; consecutive snapped
-edges that end up parallel are merged when their lines are within ``merge_px`` of each other, and
-joined by a connector across the two lines (itself a dominant direction) otherwise.
+theta + 90 degrees) is turned onto it about its midpoint. Other edges (slanted walls) take the
+direction of the wall they lie on when a wall mask is given and the wall supports them
+(``wall_direction``: principal axis of the wall pixels along the edge), else keep their own.
+Edges shorter than ``chamfer_px`` that cut a corner between two other edges are dropped (a thick
+wall fills the tip of an acute corner). Vertices become the intersections of consecutive edge
+lines; consecutive snapped edges that end up parallel are merged when their lines are within
+``merge_px`` of each other, and joined by a connector across the two lines (itself a dominant
+direction) otherwise.
 """
 
 from __future__ import annotations
@@ -40,8 +44,54 @@ def _intersect(p: np.ndarray, u: np.ndarray, q: np.ndarray, v: np.ndarray) -> np
     return p + s * u
 
 
-def regularise_ring(ring: np.ndarray, theta: float, tolerance_deg: float = 8.0, merge_px: float = 2.0) -> np.ndarray:
-    """``ring`` (N, 2) pixels with near-dominant edges snapped (module doc); (M, 2), M may differ from N."""
+def wall_direction(
+    a: np.ndarray,
+    b: np.ndarray,
+    wall: np.ndarray,
+    band_px: float = 3.0,
+    min_support: float = 0.5,
+    max_turn_deg: float = 10.0,
+) -> np.ndarray | None:
+    """Unit direction of the wall under the edge ``a`` -> ``b`` ((2,) pixels (u, v)): the principal axis
+    of the ``wall`` (H, W) pixels within ``band_px`` of the edge's middle 70%, when they cover
+    ``min_support`` of that length and turn the edge by at most ``max_turn_deg``; else None."""
+    d = b - a
+    length = float(np.hypot(*d))
+    h, w = wall.shape
+    u0, v0 = max(int(min(a[0], b[0]) - band_px), 0), max(int(min(a[1], b[1]) - band_px), 0)
+    u1, v1 = min(int(max(a[0], b[0]) + band_px) + 2, w), min(int(max(a[1], b[1]) + band_px) + 2, h)
+    if length < 1e-9 or u1 <= u0 or v1 <= v0:
+        return None
+    vs, us = np.nonzero(wall[v0:v1, u0:u1])
+    points = np.stack([us + u0, vs + v0], axis=1).astype(np.float64)
+    t = d / length
+    along = (points - a) @ t
+    middle = (along >= 0.15 * length) & (along <= 0.85 * length)
+    centre, axis = a, t
+    for _ in range(3):  # fit, then fit again in a band around the fitted line
+        across = (points - centre) @ np.array([-axis[1], axis[0]])
+        keep = middle & (np.abs(across) <= band_px)
+        if np.unique(np.round(along[keep])).size < min_support * 0.7 * length:
+            return None
+        centre = points[keep].mean(axis=0)
+        _, vectors = np.linalg.eigh((points[keep] - centre).T @ (points[keep] - centre))
+        axis = vectors[:, -1] if vectors[:, -1] @ t > 0 else -vectors[:, -1]
+    if float(axis @ t) < math.cos(math.radians(max_turn_deg)):
+        return None
+    return axis
+
+
+def regularise_ring(
+    ring: np.ndarray,
+    theta: float,
+    tolerance_deg: float = 8.0,
+    merge_px: float = 2.0,
+    wall: np.ndarray | None = None,
+    chamfer_px: float = 0.0,
+) -> np.ndarray:
+    """``ring`` (N, 2) pixels with near-dominant edges snapped and, given ``wall`` (H, W) bool, slanted
+    edges turned onto their walls; edges shorter than ``chamfer_px`` that cut a corner are dropped
+    (``_drop_chamfers``; module doc); (M, 2), M may differ from N."""
     ring = np.asarray(ring, dtype=np.float64)
     n = len(ring)
     if n < 3:
@@ -55,8 +105,12 @@ def regularise_ring(ring: np.ndarray, theta: float, tolerance_deg: float = 8.0, 
         if length < 1e-9:
             continue
         angle, snapped = _snap(math.atan2(d[1], d[0]), theta, tolerance)
-        lines.append(((a + b) / 2, np.array([math.cos(angle), math.sin(angle)]), snapped, length))
-    merged = _merge_parallel(lines, merge_px)
+        direction = np.array([math.cos(angle), math.sin(angle)])
+        if not snapped and wall is not None:
+            fitted = wall_direction(a, b, wall)
+            direction = direction if fitted is None else fitted
+        lines.append(((a + b) / 2, direction, snapped, length))
+    merged = _drop_chamfers(_merge_parallel(lines, merge_px), chamfer_px)
     if len(merged) < 3:
         return ring
     out: list[np.ndarray] = []
@@ -70,6 +124,29 @@ def regularise_ring(ring: np.ndarray, theta: float, tolerance_deg: float = 8.0, 
         else:
             out.append(corner)
     return np.asarray(out)
+
+
+def _drop_chamfers(lines: list, chamfer_px: float, min_turn_deg: float = 20.0) -> list:
+    """Drop edges shorter than ``chamfer_px`` whose neighbours meet (turning by ``min_turn_deg`` at least)
+    within twice ``chamfer_px`` of them: the corner a thick wall cut off, above all an acute one, comes back."""
+    lines = list(lines)
+    min_sin = math.sin(math.radians(min_turn_deg))
+    changed = chamfer_px > 0
+    while changed and len(lines) > 3:
+        changed = False
+        for k in sorted(range(len(lines)), key=lambda i: lines[i][3]):
+            if lines[k][3] >= chamfer_px:
+                break
+            (p, u, _, _), (q, v, _, _) = lines[k - 1], lines[(k + 1) % len(lines)]
+            if abs(u[0] * v[1] - u[1] * v[0]) < min_sin:
+                continue
+            corner = _intersect(p, u, q, v)
+            if corner is None or np.hypot(*(corner - lines[k][0])) > 2 * chamfer_px:
+                continue
+            del lines[k]
+            changed = True
+            break
+    return lines
 
 
 def _merge_parallel(lines: list, merge_px: float) -> list:
@@ -94,11 +171,17 @@ def _merge_parallel(lines: list, merge_px: float) -> list:
 
 
 def regularise_rings(
-    rings: list[np.ndarray], theta: float, tolerance_deg: float = 8.0, max_area_change: float = 0.05
+    rings: list[np.ndarray],
+    theta: float,
+    tolerance_deg: float = 8.0,
+    max_area_change: float = 0.05,
+    wall: np.ndarray | None = None,
+    chamfer_px: float = 0.0,
 ) -> list[np.ndarray]:
-    """Every ring of a room regularised; the room is kept as it was when the result is not a valid
-    polygon or its area changes by more than ``max_area_change`` (relative)."""
-    snapped = [regularise_ring(r, theta, tolerance_deg) for r in rings]
+    """Every ring of a room regularised (``wall``, ``chamfer_px``: see ``regularise_ring``); the room is
+    kept as it was when the result is not a valid polygon or its area changes by more than
+    ``max_area_change`` (relative)."""
+    snapped = [regularise_ring(r, theta, tolerance_deg, wall=wall, chamfer_px=chamfer_px) for r in rings]
     if any(len(r) < 3 for r in snapped):
         return rings
     before = Polygon(rings[0], [r for r in rings[1:] if len(r) >= 3])

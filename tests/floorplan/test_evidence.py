@@ -6,7 +6,13 @@ import cv2
 import numpy as np
 import pytest
 
-from services.floorplan.evidence import bridge_openings, compute_evidence, join_dotted_walls, upper_band
+from services.floorplan.evidence import (
+    bridge_openings,
+    compute_evidence,
+    dominant_angle,
+    join_dotted_walls,
+    upper_band,
+)
 
 
 def _walls(angle_deg: float) -> np.ndarray:
@@ -98,3 +104,16 @@ def test_top_band_that_misses_the_walls_is_ignored() -> None:
     density = np.where(extent > 0, 1.0, 0.1)
     evidence = compute_evidence(density, 0.05, wall_extent=extent, upper_extent=upper)
     assert evidence.wall[40, 10] and evidence.wall[40, 69]
+
+
+@pytest.mark.parametrize("angle", [0.0, 5.0, 12.0, 30.0, 44.7, 88.0])
+def test_dominant_direction_ignores_slanted_walls(angle: float) -> None:
+    """Two diagonal walls across a rectangle of walls used to pull the estimate 2.5-3 degrees off."""
+    img = np.zeros((400, 400), np.uint8)
+    cv2.rectangle(img, (60, 60), (340, 300), 1, 3)
+    cv2.line(img, (60, 300), (340, 60), 1, 3)
+    cv2.line(img, (60, 200), (200, 60), 1, 3)
+    rotation = cv2.getRotationMatrix2D((200, 200), angle, 1.0)
+    wall = cv2.warpAffine(img, rotation, (400, 400), flags=cv2.INTER_LINEAR) > 0
+    estimate = np.degrees(dominant_angle(wall))
+    assert abs((estimate - (-angle) % 90.0 + 45.0) % 90.0 - 45.0) < 0.5

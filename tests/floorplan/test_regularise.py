@@ -1,12 +1,15 @@
-"""Post-processing: room edges snapped to the dominant wall directions."""
+"""Post-processing: room edges snapped to the dominant wall directions, slanted edges to their walls,
+corners cut by thick walls restored."""
 
 from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
+import pytest
 
-from services.floorplan.regularise import regularise_ring, regularise_rings
+from services.floorplan.regularise import regularise_ring, regularise_rings, wall_direction
 
 
 def _turns_deg(ring: np.ndarray) -> np.ndarray:
@@ -42,3 +45,28 @@ def test_room_is_kept_when_snapping_would_change_it_much() -> None:
     # A thin sliver whose snapped edges collapse it: the original comes back untouched.
     ring = np.array([[0, 0], [100, 3], [0, 5]], float)
     assert regularise_rings([ring], theta=0.0)[0] is ring
+
+
+def test_slanted_edge_takes_the_direction_of_its_wall() -> None:
+    wall = np.zeros((120, 120), np.uint8)
+    cv2.line(wall, (10, 100), (100, 40), 1, 3)  # a wall at atan(60 / 90) = 33.7 degrees
+    a, b = np.array([12.0, 97.0]), np.array([98.0, 43.5])  # an edge along it, 1.6 degrees off
+    direction = wall_direction(a, b, wall > 0)
+    assert direction is not None
+    assert math.degrees(math.atan2(-direction[1], direction[0])) == pytest.approx(33.69, abs=0.5)
+    assert wall_direction(a, b, np.zeros_like(wall, bool)) is None  # no wall under it: no change
+
+
+def test_corner_cut_off_by_a_thick_wall_comes_back() -> None:
+    # A 40-degree wedge whose tip is cut by a 6 px edge: the two long edges meet again.
+    tip = np.array([100.0, 50.0])
+    left = tip + 90 * np.array([-math.cos(math.radians(20)), -math.sin(math.radians(20))])
+    right = tip + 90 * np.array([-math.cos(math.radians(20)), math.sin(math.radians(20))])
+    cut = [tip + 9 * (left - tip) / 90, tip + 9 * (right - tip) / 90]
+    ring = np.array([left, cut[0], cut[1], right], float)
+    out = regularise_ring(ring, theta=0.0, chamfer_px=8.0)
+    assert len(out) == 3
+    assert np.min(np.linalg.norm(out - tip, axis=1)) < 1e-6
+    assert len(regularise_ring(ring, theta=0.0)) == 4  # off by default
+    step = np.array([[0, 0], [100, 0], [100, 40], [60, 40], [60, 46], [0, 46]], float)
+    assert len(regularise_ring(step, theta=0.0, chamfer_px=8.0)) == 6  # a step between parallel walls stays
