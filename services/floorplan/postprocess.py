@@ -1,10 +1,12 @@
 """Final solution post-processing (paper l.333): clean room polygons, then convert them to metres.
 
-In pixels: merge consecutive vertices closer than ``merge_px`` (5 px, as the paper), drop
-straight vertices (turn under ``straight_deg``), repair invalid rings (shapely ``make_valid``,
-``buffer(0)`` as a fallback, keeping the largest part), snap edges to the dominant wall
-directions (``regularise.py``), complete rooms through unscanned corners (``complete.py``), drop
-slivers and tiny holes, and cut overlaps between rooms out of the lower-scored room. Then map every vertex through the
+In pixels: drop spikes (vertices whose two edges enclose less than ``spike_deg``: refinement can
+drag a vertex far out along a thin sliver that costs almost no area), merge consecutive vertices
+closer than ``merge_px`` (5 px, as the paper), drop straight vertices (turn under
+``straight_deg``), repair invalid rings (shapely ``make_valid``, ``buffer(0)`` as a fallback,
+keeping the largest part), snap edges to the dominant wall directions (``regularise.py``),
+complete rooms through unscanned corners (``complete.py``), drop slivers and tiny holes, and cut
+overlaps between rooms out of the lower-scored room. Then map every vertex through the
 ``PixelTransform`` to metres.
 """
 
@@ -28,6 +30,7 @@ from services.floorplan.transform import PixelTransform
 class PostprocessConfig:
     merge_px: float = 5.0
     straight_deg: float = 4.0
+    spike_deg: float = 12.0
     min_room_m2: float = 0.4
     min_hole_m2: float = 0.25
     min_thickness_m: float = 1.0
@@ -48,6 +51,22 @@ def merge_close_vertices(ring: np.ndarray, merge_px: float) -> np.ndarray:
         mid = (ring[i] + ring[j]) / 2
         ring = np.delete(ring, j, axis=0)
         ring[i if j > i else i - 1] = mid
+    return ring
+
+
+def drop_spikes(ring: np.ndarray, spike_deg: float) -> np.ndarray:
+    """Remove vertices whose two edges enclose less than ``spike_deg`` degrees (one at a time, sharpest first)."""
+    ring = np.asarray(ring, dtype=np.float64)
+    limit = math.radians(spike_deg)
+    while len(ring) > 3:
+        back = np.roll(ring, 1, axis=0) - ring
+        ahead = np.roll(ring, -1, axis=0) - ring
+        cross = back[:, 0] * ahead[:, 1] - back[:, 1] * ahead[:, 0]
+        opening = np.abs(np.arctan2(cross, (back * ahead).sum(1)))
+        i = int(np.argmin(opening))
+        if opening[i] >= limit:
+            break
+        ring = np.delete(ring, i, axis=0)
     return ring
 
 
@@ -95,6 +114,7 @@ def valid_polygon(rings: Sequence[np.ndarray]) -> Polygon | None:
 def clean_rings(rings: Sequence[np.ndarray], config: PostprocessConfig) -> list[np.ndarray]:
     out = []
     for ring in rings:
+        ring = drop_spikes(ring, config.spike_deg)
         ring = drop_straight_vertices(merge_close_vertices(ring, config.merge_px), config.straight_deg)
         if len(ring) >= 3:
             out.append(ring)
