@@ -665,7 +665,7 @@ components:
             exclusiveMinimum: 0.0
           - type: 'null'
           title: Seconds
-          description: Time budget of the search, seconds.
+          description: Wall-clock budget of the whole run, seconds.
         seed:
           type: integer
           maximum: 2147483647.0

@@ -107,7 +107,9 @@ async def submit_floorplan(
         Form(description="full: MCTS with refinement (the paper); mcts: no refinement; dp: greedy; classical."),
     ] = "full",
     iterations: Annotated[int | None, Form(ge=1, le=100_000, description="MCTS iterations (the paper's N).")] = None,
-    seconds: Annotated[float | None, Form(gt=0, le=86_400, description="Time budget of the search, seconds.")] = None,
+    seconds: Annotated[
+        float | None, Form(gt=0, le=86_400, description="Wall-clock budget of the whole run, seconds.")
+    ] = None,
     seed: Annotated[int, Form(ge=0, le=2**31 - 1)] = 0,
     refine: Annotated[bool, Form(description="Refine selected proposals by gradient descent.")] = True,
     search: Annotated[bool, Form(description="Run the MCTS search (false: greedy selection).")] = True,

@@ -288,7 +288,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--data", type=Path, help="folder of simulated scenes (STEM.ply + STEM.geojson)")
     parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help="comma-separated method names")
     parser.add_argument("--iterations", type=int, default=500, help="MCTS iterations per scene")
-    parser.add_argument("--seconds", type=float, help="wall-clock budget of each search (FloorplanOptions.seconds)")
+    parser.add_argument("--seconds", type=float, help="wall-clock budget of each run (FloorplanOptions.seconds)")
     parser.add_argument(
         "--real-maps",
         nargs="?",

@@ -25,7 +25,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--seconds",
         type=float,
         default=None,
-        help="wall-clock budget of the search (default: MONTESCAN_MCTS_SECONDS, 90)",
+        help="wall-clock budget of the whole run, reading the input included; the search gets what the stages "
+        "before it leave (default: MONTESCAN_MCTS_SECONDS, 90)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--method", choices=("full", "mcts", "dp", "classical"), default="full")

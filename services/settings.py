@@ -57,7 +57,7 @@ class Settings(BaseSettings):
     mcts_iterations: int = Field(500, description="Default MCTS iterations (the paper's N).")
     mcts_seconds: float = Field(
         90.0,
-        description="Default wall-clock budget of one search (CLI and API; a 46-room office floor then ends in ~65 s).",
+        description="Default wall-clock budget of one reconstruction, input to plan (CLI and API).",
     )
     resolution_m: float = Field(0.05, description="Default density-map resolution, metres per pixel.")
 

@@ -35,6 +35,12 @@ optimum-found rate at N = 500 from 0.58 to 0.95 (``bench/engine.py``).
 
 Final read-out: descend by best score to a leaf, then ``final_refine_steps`` more Adam steps
 from that solution's best parameters (kept only if they score at least as well).
+
+Time budget (``seconds``): it covers the whole call, read-out included. At least one iteration
+runs (so there is always a complete solution to read out); after that an iteration starts only
+while the time left covers it (the mean iteration so far) plus the read-out's final refinement
+(``final_refine_steps`` times the incumbent's measured seconds per Adam step, plus one scoring),
+and the final refinement takes its steps one by one only while each still fits before the deadline.
 """
 
 from __future__ import annotations
@@ -51,14 +57,18 @@ from services.engine.game import Game, GameState, Move, Objective, Proposal
 from services.engine.refine import Refinement
 from services.errors import Cancelled, InputError
 
+#: Estimated cost of one Adam step (forward and backward) in scorings, where none was measured.
+BACKWARD_FACTOR = 3.0
+
 
 @dataclass
 class SearchConfig:
     """Search budget and constants.
 
-    ``iterations``: N (paper: 500); ``seconds``: wall-clock budget (None: none); the search stops
-    at whichever comes first. ``refine_steps``: K Adam steps per leaf visit (0: no refinement),
-    ``learning_rate``: Adam's; ``final_refine_steps``: Adam steps on the read-out solution.
+    ``iterations``: N (paper: 500); ``seconds``: wall-clock budget of the whole call, final
+    read-out included (None: none; see the module doc); the search stops at whichever comes first.
+    ``refine_steps``: K Adam steps per leaf visit (0: no refinement), ``learning_rate``: Adam's;
+    ``final_refine_steps``: Adam steps on the read-out solution.
     ``exploration``: UCB weight on normalised scores; ``exploration_decay`` in [0, 1]: the fraction
     of it lost linearly over the budget. ``mean_weight`` in [0, 1] blends the mean backed-up score
     into the exploitation term (0: the paper's max backup, 1: MonteScene's "AVG" mode).
@@ -119,14 +129,16 @@ class SearchConfig:
 class SearchStats:
     """``nodes``: tree nodes created; ``evaluations``: objective scorings; ``cache_hits``: leaf
     visits answered from the score cache; ``refinements``: Adam steps taken (final ones included);
-    ``score_trace``: best score after each iteration; ``stop_reason``: "iterations", "seconds",
-    "exhausted" or "cancelled"."""
+    ``final_steps``: Adam steps of the read-out's final refinement (fewer than ``final_refine_steps``
+    when the deadline came first); ``score_trace``: best score after each iteration;
+    ``stop_reason``: "iterations", "seconds", "exhausted" or "cancelled"."""
 
     nodes: int = 0
     evaluations: int = 0
     cache_hits: int = 0
     refinements: int = 0
     iterations: int = 0
+    final_steps: int = 0
     elapsed_s: float = 0.0
     score_trace: list[float] = field(default_factory=list)
     stop_reason: str = ""
@@ -159,7 +171,7 @@ class _Node:
 class _Solution:
     """Cache entry of one selected set: score, refinement state, best parameters seen."""
 
-    __slots__ = ("score", "refinement", "best_score", "best_params", "converged", "loss")
+    __slots__ = ("score", "refinement", "best_score", "best_params", "converged", "loss", "step_s", "score_s")
 
     def __init__(self) -> None:
         self.score = -math.inf
@@ -168,6 +180,8 @@ class _Solution:
         self.best_params: list[list[torch.Tensor]] | None = None
         self.converged = False
         self.loss: float | None = None
+        self.step_s: float | None = None  # measured seconds per Adam step on this solution
+        self.score_s = 0.0  # measured seconds of one scoring
 
 
 class _Search:
@@ -182,6 +196,7 @@ class _Search:
         self.hi = -math.inf
         self.best = -math.inf
         self.incumbent: frozenset[int] = frozenset()
+        self.incumbent_solution: _Solution | None = None
         self.shared: dict[int, tuple[float, list[torch.Tensor]]] = {}
         self.move_stats: dict[tuple[int, int], list[float]] = {}
         self._centre: frozenset[int] | None = None
@@ -231,7 +246,9 @@ class _Search:
             sol = _Solution()
             self.cache[state.selected] = sol
         if cfg.refine_steps == 0:
+            t = time.perf_counter()
             sol.score = self._score(proposals, [p.params for p in proposals])
+            sol.score_s = time.perf_counter() - t
             sol.converged = True
             return sol.score, False
         if sol.refinement is None:
@@ -239,9 +256,14 @@ class _Search:
             if cfg.share_refined:
                 start = [self.shared[p.id][1] if p.id in self.shared else p.params for p in proposals]
             sol.refinement = Refinement(proposals, cfg.learning_rate, start)
+        t = time.perf_counter()
         loss = sol.refinement.step(self.objective, cfg.refine_steps)
+        t1 = time.perf_counter()
         self.stats.refinements += cfg.refine_steps if loss is not None else 0
         sol.score = self._score(proposals, sol.refinement.params)
+        sol.score_s = time.perf_counter() - t1
+        if loss is not None:
+            sol.step_s = (t1 - t) / cfg.refine_steps
         if sol.score > sol.best_score:
             sol.best_score = sol.score
             sol.best_params = sol.refinement.detached()
@@ -285,6 +307,7 @@ class _Search:
         if score > self.best:
             self.best = score
             self.incumbent = frozenset(node.state.selected_ids)
+            self.incumbent_solution = self.cache.get(node.state.selected)
         if self.config.rollout_policy == "mast":
             for parent, child in zip(path[:-1], path[1:], strict=True):
                 key = self._move_key(parent, child)
@@ -422,7 +445,18 @@ class _Search:
         return best_i
 
     # -- read-out ------------------------------------------------------------------------------
-    def read_out(self) -> SearchResult:
+    def read_out_seconds(self) -> float:
+        """Estimated seconds of the read-out: the final refinement of the incumbent and its scoring."""
+        sol = self.incumbent_solution
+        steps = self.config.final_refine_steps
+        if sol is None or steps == 0:
+            return 0.0
+        step_s = sol.step_s if sol.step_s is not None else BACKWARD_FACTOR * sol.score_s
+        return steps * step_s + sol.score_s
+
+    def read_out(self, deadline: float | None = None) -> SearchResult:
+        """The best solution, after up to ``final_refine_steps`` Adam steps (those that fit before
+        ``deadline``, a ``time.perf_counter()`` instant, when given)."""
         node = self.root
         while node.moves:
             created = [ch for ch in node.children if ch is not None]
@@ -448,9 +482,22 @@ class _Search:
             score, params = sol.best_score, sol.best_params
         if cfg.final_refine_steps > 0 and proposals:
             final = Refinement(proposals, cfg.learning_rate, start=params)
-            loss = final.step(self.objective, cfg.final_refine_steps)
-            if loss is not None:
-                self.stats.refinements += cfg.final_refine_steps
+            step_s = None if sol is None else sol.step_s
+            score_s = 0.0 if sol is None else sol.score_s
+            if step_s is None and sol is not None:
+                step_s = BACKWARD_FACTOR * sol.score_s
+            taken = 0
+            for _ in range(cfg.final_refine_steps):
+                t = time.perf_counter()
+                if deadline is not None and (step_s is None or t + step_s + score_s > deadline):
+                    break
+                if final.step(self.objective, 1) is None:
+                    break
+                taken += 1
+                step_s = time.perf_counter() - t
+            self.stats.final_steps = taken
+            if taken:
+                self.stats.refinements += taken
                 final_score = self._score(proposals, final.params)
                 if final_score >= score:
                     score, params = final_score, final.detached()
@@ -486,21 +533,23 @@ def mcts(
                 raise Cancelled(f"search cancelled after {it} iterations")
             stats.stop_reason = "cancelled"
             break
-        if deadline is not None and now >= deadline:
-            stats.stop_reason = "seconds"
-            break
         if search.root.exhausted:
             stats.stop_reason = "exhausted"
             break
         frac = it / n_iter
         if deadline is not None:
-            frac = max(frac, (now - start) / config.seconds)  # type: ignore[operator]
+            # The loop ends where the read-out's reserve begins; the first iteration always runs.
+            end = deadline - search.read_out_seconds()
+            if it > 0 and now + (now - start) / it >= end:
+                stats.stop_reason = "seconds"
+                break
+            frac = max(frac, (now - start) / (end - start)) if end > start else 1.0
         target = search.next_neighbour() if frac >= 1.0 - config.neighbourhood_fraction else None
         search.iterate(c0 * (1.0 - decay * frac), target)
         stats.iterations = it + 1
         stats.score_trace.append(search.best)
         if progress is not None:
             progress(it + 1, search.best, time.perf_counter() - start)
-    result = search.read_out()
+    result = search.read_out(deadline)
     stats.elapsed_s = time.perf_counter() - start
     return result

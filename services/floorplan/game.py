@@ -141,12 +141,15 @@ def fit_proposals(
 ) -> list[list[RoomProposal]]:
     """Warm start of refinement: each proposal alone takes ``steps`` Adam steps on L (refinement weights)
     in its segment's window, so the search's per-leaf refinement starts from polygons already on the
-    walls and only has to settle how the selected rooms fit together. Past ``deadline``
-    (``time.perf_counter()``) the remaining proposals are kept as they are."""
+    walls and only has to settle how the selected rooms fit together. With a ``deadline``
+    (``time.perf_counter()``) a step is taken only while its estimated time still fits before it (the
+    proposal's last step, else the seconds per vertex and window pixel measured so far); proposals
+    with no step taken are kept as they are."""
     if steps <= 0 or (deadline is not None and time.perf_counter() >= deadline):
         return [list(p) for p in proposals]
     shape = tuple(density.shape)
     out: list[list[RoomProposal]] = []
+    spent, work_done = 0.0, 0.0  # seconds and work (vertices x window pixels) of the steps taken
     for k, props in enumerate(proposals):
         if not props:
             out.append([])
@@ -154,18 +157,26 @@ def fit_proposals(
         window = group_window(segments, [k], shape, margin)  # type: ignore[arg-type]
         core = FloorplanObjective(density, metric, {k: segments[k].mask}, window)
         fitted = []
+        pixels = (window[2] - window[0]) * (window[3] - window[1])
         for prop in props:
-            if deadline is not None and time.perf_counter() >= deadline:
-                fitted.append(prop)
-                continue
+            work = (sum(len(r) for r in prop.rings) + 1) * pixels
             rings = [
                 torch.tensor(r, dtype=density.dtype, device=density.device, requires_grad=True) for r in prop.rings
             ]
             optimizer = torch.optim.Adam(rings, lr=learning_rate)
+            last, taken = spent / work_done * work if work_done else 0.0, 0
             for _ in range(steps):
+                t = time.perf_counter()
+                if deadline is not None and t + last > deadline:
+                    break
                 optimizer.zero_grad(set_to_none=True)
                 core.loss([rings], [k], core.refinement).backward()
                 optimizer.step()
+                last, taken = time.perf_counter() - t, taken + 1
+                spent, work_done = spent + last, work_done + work
+            if not taken:
+                fitted.append(prop)
+                continue
             fitted.append(
                 RoomProposal(prop.segment, prop.d, [r.detach().cpu().numpy().astype(np.float64) for r in rings])
             )

@@ -13,15 +13,23 @@ search statistics. Methods:
 Storeys: a point cloud of several storeys (``levels.building_storeys``: peaks of the height
 histogram) gives one *level* per storey, lowest first, each processed alone through the pipeline
 above: its own density map framed on its own points, its own wall evidence (the points between its
-floor and ceiling, and those of its top band) and its own search (``iterations`` per storey; the
-``seconds`` budget is shared equally). ``FloorplanResult.levels`` holds one ``LevelResult`` per
-storey; ``plan`` merges their rooms, each carrying ``level`` (0 at the bottom) when there are two
-or more. A single-storey scan (and every image input) is one level and a plan without ``level``.
+floor and ceiling, and those of its top band) and its own search (``iterations`` per storey; each
+storey in turn gets an equal share of what is left of the ``seconds`` budget).
+``FloorplanResult.levels`` holds one ``LevelResult`` per storey; ``plan`` merges their rooms, each
+carrying ``level`` (0 at the bottom) when there are two or more. A single-storey scan (and every
+image input) is one level and a plan without ``level``.
 
 Resolution: ``resolution_m`` metres per pixel; None frames scenes whose longer side is at most
 ``SMALL_SCENE_M`` (14 m) in the paper's 256 x 256 map, larger ones at ``DEFAULT_RESOLUTION_M``
 (0.05 m/px), so large floors give larger maps. Image inputs keep their own pixels (resolution from
 ``map.yaml``, else ``resolution_m``, else 0.05 m/px).
+
+Time budget: ``seconds`` is the wall-clock budget of the whole ``run_floorplan`` call, reading the
+input included: a deadline fixed when the call starts. The stages before the search (input, evidence,
+segments, proposals) run to completion; the search gets what they left, less a reserve for
+post-processing (``postprocess_reserve``), but at least ``MIN_SEARCH_SHARE`` of its storey's budget;
+within it the warm start takes at most ``FIT_SHARE`` and the sub-games share the rest in proportion to
+their iteration budgets, each search's own final refinement included (``services.engine.mcts``).
 """
 
 from __future__ import annotations
@@ -58,6 +66,13 @@ METHODS = ("classical", "dp", "mcts", "full")
 SMALL_SCENE_M = 14.0
 DEFAULT_RESOLUTION_M = 0.05
 PAPER_SIZE = 256
+#: Largest share of the search's time the warm start (``fit_proposals``) may take.
+FIT_SHARE = 0.2
+#: The search gets at least this share of its storey's budget, even when earlier stages spent it all.
+MIN_SEARCH_SHARE = 0.05
+#: Reserve for post-processing: a constant plus seconds per map pixel (measured: ~0.03 s at 4.7 Mpx).
+POSTPROCESS_RESERVE_S = 0.2
+POSTPROCESS_S_PER_PIXEL = 1e-7
 
 
 @dataclass
@@ -66,17 +81,20 @@ class FloorplanOptions:
 
     ``iterations``: MCTS budget N over the whole scene, shared by the independent sub-games in
     proportion to their segment counts (each gets at least ``min_group_iterations``); ``seconds``:
-    wall-clock budget of the search; ``grouping``: ``"overlap"`` (independent sub-games) or
-    ``"joint"`` (one tree, as the paper); ``refine_steps``: Adam steps per leaf visit,
-    ``learning_rate`` in pixels, ``final_refine_steps`` on the read-out solution, ``fit_steps`` on
-    each proposal alone before the search (warm start); ``up_axis``: the point cloud's up axis
-    (default: detected, else z); ``units``: the point cloud's length unit; ``map_yaml``: a ROS
-    map.yaml for an image input; ``input_kind``: force "pointcloud" | "density" | "occupancy";
-    ``segmenter``/``metric``: learned replacements of the classical ones; ``device``: torch device;
-    ``regularise_deg``: snap room edges within this many degrees of the dominant wall directions
-    (post-processing, ``regularise.py``; 0: off); ``threads``: torch intra-op threads during the
-    run (the search works on small tensors: more threads only add synchronisation, and on a busy
-    machine they thrash: one s3d-like scene took 5.8 s at 1 thread, 244 s at 2 beside another job).
+    wall-clock budget of the whole run, reading the input included (the search stops at whichever of
+    the two ends first; it gets what the stages before it left, less a post-processing reserve, but
+    at least ``MIN_SEARCH_SHARE``; storeys share it; see the module doc); ``grouping``:
+    ``"overlap"`` (independent sub-games) or ``"joint"`` (one tree, as the paper); ``refine_steps``:
+    Adam steps per leaf visit, ``learning_rate`` in pixels, ``final_refine_steps`` on the read-out
+    solution, ``fit_steps`` on each proposal alone before the search (warm start); ``up_axis``: the
+    point cloud's up axis (default: detected, else z); ``units``: the point cloud's length unit;
+    ``map_yaml``: a ROS map.yaml for an image input; ``input_kind``: force "pointcloud", "density"
+    or "occupancy"; ``segmenter``/``metric``: learned replacements of the classical ones;
+    ``device``: torch device; ``regularise_deg``: snap room edges within this many degrees of the
+    dominant wall directions (post-processing, ``regularise.py``; 0: off); ``threads``: torch
+    intra-op threads during the run (the search works on small tensors: more threads only add
+    synchronisation, and on a busy machine they thrash: one s3d-like scene took 5.8 s at 1 thread,
+    244 s at 2 beside another job).
     """
 
     iterations: int = 500
@@ -298,8 +316,10 @@ def _budgets(games: list[SubGame], total: int, minimum: int) -> list[int]:
     return [max(min(minimum, total), int(round(total * k / n))) for k in levels]
 
 
-def _greedy(sub: SubGame, objective) -> tuple[list, dict]:
-    """Greedy selection (method "dp"): level by level, the move with the best score given the choices so far."""
+def _greedy(sub: SubGame, objective, deadline: float | None = None) -> tuple[list, dict]:
+    """Greedy selection (method "dp"): level by level, the move with the best score given the choices so far.
+    Past ``deadline`` (``time.perf_counter()``) nothing more is scored: the best move so far, else the
+    level's first one (a proposal, if any)."""
     game = sub.game
     state = game.initial_state()
     while True:
@@ -308,6 +328,9 @@ def _greedy(sub: SubGame, objective) -> tuple[list, dict]:
             break
         best, best_score = None, -math.inf
         for move in moves:
+            if deadline is not None and time.perf_counter() >= deadline:
+                best = moves[0] if best_score == -math.inf else best
+                break
             trial = game.step(state, move)
             chosen = game.selection(trial)
             with torch.no_grad():
@@ -327,12 +350,14 @@ def run_floorplan(
 ) -> FloorplanResult:
     """The floor plan of ``source`` (see module doc), storey by storey. Raises InputError,
     LimitExceeded, Cancelled."""
+    start = time.perf_counter()
     options = options or FloorplanOptions()
     options.validate()
+    deadline = None if options.seconds is None else start + options.seconds
     previous = torch.get_num_threads()
     torch.set_num_threads(options.threads)
     try:
-        return _run_floorplan(source, options, progress, cancelled)
+        return _run_floorplan(source, options, progress, cancelled, deadline)
     finally:
         torch.set_num_threads(previous)
 
@@ -342,6 +367,7 @@ def _run_floorplan(
     options: FloorplanOptions,
     progress: ProgressFn | None,
     cancelled: Callable[[], bool] | None,
+    deadline: float | None,
 ) -> FloorplanResult:
     report = progress or (lambda p: None)
 
@@ -356,19 +382,21 @@ def _run_floorplan(
     check()
     n = len(inputs)
     if n == 1:
-        level = _run_level(inputs[0], 0, False, options, report, check, cancelled)
+        level = _run_level(inputs[0], 0, False, options, report, check, cancelled, deadline)
         timings = {"density": read_s, **{k: v for k, v in level.timings.items() if k not in ("density", "total")}}
         timings["total"] = round(sum(timings.values()), 4)
         report(Progress("done", 1.0, f"{len(level.plan.rooms)} rooms"))
         return FloorplanResult(level.plan, level.density, timings, dict(level.stats), level.evidence, [level])
-    level_options = options if options.seconds is None else replace(options, seconds=options.seconds / n)
     levels = []
     for k, loaded in enumerate(inputs):
 
         def level_report(p: Progress, k: int = k) -> None:
             report(Progress(p.stage, (k + p.fraction) / n, f"level {k}: {p.message}"))
 
-        levels.append(_run_level(loaded, k, True, level_options, level_report, check, cancelled))
+        # Each storey in turn: an equal share of what is left (time a storey did not use goes to the next).
+        now = time.perf_counter()
+        level_deadline = None if deadline is None else now + max(0.0, deadline - now) / (n - k)
+        levels.append(_run_level(loaded, k, True, options, level_report, check, cancelled, level_deadline))
     result = _merge_levels(levels, options, read_s)
     counts = ", ".join(f"level {lv.level} {len(lv.plan.rooms)}" for lv in levels)
     report(Progress("done", 1.0, f"{len(result.plan.rooms)} rooms on {n} levels ({counts})"))
@@ -383,9 +411,11 @@ def _run_level(
     report: ProgressFn,
     check: Callable[[], None],
     cancelled: Callable[[], bool] | None,
+    deadline: float | None = None,
 ) -> LevelResult:
     """One level through evidence, segments, proposals, search and post-processing; its rooms carry
-    ``level=index`` when ``multi``."""
+    ``level=index`` when ``multi``; ``deadline`` (``time.perf_counter()``): when it should be done."""
+    begun = time.perf_counter()
     timings: dict[str, float] = {"density": round(loaded.seconds, 4)}
     stats: dict[str, Any] = {"method": options.method}
     dmap = loaded.density
@@ -421,7 +451,10 @@ def _run_level(
         stats.update(segments=len(segments), proposals=sum(len(p) for p in proposals))
         check()
         t = time.perf_counter()
-        selected, score = _select(evidence, segments, proposals, options, stats, report, cancelled)
+        search_deadline = _search_deadline(deadline, begun, dmap.image.size)
+        if search_deadline is not None:
+            stats["search_budget_s"] = round(search_deadline - t, 4)
+        selected, score = _select(evidence, segments, proposals, options, stats, report, cancelled, search_deadline)
         stage("search", t)
     check()
 
@@ -431,7 +464,7 @@ def _run_level(
     room_scores = metric.room_scores([rings for rings, _ in selected])
     post = PostprocessConfig(regularise_deg=options.regularise_deg)
     theta = evidence.direction if options.regularise_deg > 0 else None
-    cleaned = postprocess([r for r, _ in selected], room_scores, transform, post, theta)
+    cleaned = postprocess([r for r, _ in selected], room_scores, transform, post, theta, evidence.wall)
     level = index if multi else None
     plan_rooms = [
         Room(poly, score=round(room_scores[i], 4), level=level, properties={"segment": int(selected[i][1])})
@@ -482,19 +515,32 @@ def _merge_levels(levels: list[LevelResult], options: FloorplanOptions, read_s: 
     return FloorplanResult(plan, levels[0].density, timings, stats, levels[0].evidence, levels)
 
 
-def _select(evidence, segments, proposals, options, stats, report, cancelled):
-    """Choose and refine proposals, sub-game by sub-game; returns ([(rings, segment)], total score)."""
+def postprocess_reserve(pixels: int) -> float:
+    """Seconds kept after the search for post-processing a map of ``pixels`` pixels."""
+    return POSTPROCESS_RESERVE_S + POSTPROCESS_S_PER_PIXEL * pixels
+
+
+def _search_deadline(deadline: float | None, begun: float, pixels: int) -> float | None:
+    """When the search of a level begun at ``begun`` must end: its ``deadline`` less the post-processing
+    reserve, but at least ``MIN_SEARCH_SHARE`` of the level's budget from now (None: no deadline)."""
+    if deadline is None:
+        return None
+    now = time.perf_counter()
+    return max(deadline - postprocess_reserve(pixels), now + MIN_SEARCH_SHARE * max(0.0, deadline - begun))
+
+
+def _select(evidence, segments, proposals, options, stats, report, cancelled, deadline=None):
+    """Choose and refine proposals, sub-game by sub-game, until ``deadline`` (``time.perf_counter()``,
+    None: none) at the latest; returns ([(rings, segment)], total score)."""
     device = torch.device(options.device) if options.device else default_device()
     density = torch.as_tensor(evidence.density, dtype=torch.float32, device=device)
     metric = options.metric or ClassicalMetric(evidence, device=device)
     search = options.search and options.method in ("mcts", "full")
     refine = options.refine and options.method == "full"
-    seconds = options.seconds
-    deadline = None if seconds is None else time.perf_counter() + seconds
     if refine and options.fit_steps:
         t = time.perf_counter()
-        # At most a fifth of the time budget goes to the warm start; the search gets the rest.
-        fit_deadline = None if seconds is None else t + 0.2 * seconds
+        # At most FIT_SHARE of the search's time goes to the warm start; the sub-games get the rest.
+        fit_deadline = None if deadline is None else t + FIT_SHARE * max(0.0, deadline - t)
         proposals = fit_proposals(
             proposals, segments, density, metric, options.fit_steps, options.learning_rate, deadline=fit_deadline
         )
@@ -502,7 +548,8 @@ def _select(evidence, segments, proposals, options, stats, report, cancelled):
     games = split_games(segments, proposals, evidence.shape, options.grouping, device=device)
     stats["groups"] = len(games)
     budgets = _budgets(games, options.iterations, options.min_group_iterations) if games else []
-    totals = {"iterations": 0, "evaluations": 0, "cache_hits": 0, "refinements": 0}
+    totals = {"iterations": 0, "evaluations": 0, "cache_hits": 0, "refinements": 0, "final_steps": 0}
+    deadline_stops = 0
     done = 0
     total_budget = max(1, sum(budgets))
     selected: list[tuple[list[np.ndarray], int]] = []
@@ -510,13 +557,14 @@ def _select(evidence, segments, proposals, options, stats, report, cancelled):
     best_so_far = [0.0]
     for g, (sub, budget) in enumerate(zip(games, budgets, strict=True)):
         _, objective = objective_for(sub, density, metric, segments)
+        # This sub-game's share of the time left, in proportion to its iteration budget.
+        remaining = None if deadline is None else max(1e-3, deadline - time.perf_counter())
+        share = None if remaining is None else remaining * budget / max(1, total_budget - done)
         if not search:
-            chosen, params = _greedy(sub, objective)
+            chosen, params = _greedy(sub, objective, None if share is None else time.perf_counter() + share)
             with torch.no_grad():
                 group_score = -float(objective.scoring_loss(chosen, [params[p.id] for p in chosen]))
         else:
-            remaining = None if deadline is None else max(1e-3, deadline - time.perf_counter())
-            share = None if remaining is None else remaining * budget / max(1, total_budget - done)
             config = SearchConfig(
                 iterations=budget,
                 seconds=share,
@@ -541,12 +589,15 @@ def _select(evidence, segments, proposals, options, stats, report, cancelled):
             chosen, params, group_score = result.selected, result.params, result.score
             for key in totals:
                 totals[key] += getattr(result.stats, key)
+            deadline_stops += result.stats.stop_reason == "seconds"
         done += budget
         score_sum += group_score
         for p in chosen:
             rings = [t.detach().cpu().numpy().astype(np.float64) for t in params[p.id]]
             selected.append((rings, p.payload.segment))
     stats.update(totals)
+    if search:
+        stats["deadline_stops"] = deadline_stops
     stats["score"] = round(score_sum, 6)
     return selected, score_sum
 
