@@ -28,6 +28,14 @@ class ClassicalConfig:
     d: float = 0.02
 
 
+def partition_name(evidence: Evidence, config: ClassicalConfig = ClassicalConfig()) -> str:
+    """The ``Segment.source`` of the classical partition's segments (``ClassicalSegmenter``'s naming)."""
+    tag = "bridged " if evidence.virtual is not None and bool(evidence.virtual.any()) else ""
+    if config.threshold_m is None:
+        return f"{tag}watershed@h{config.dynamic_m:g}m"
+    return f"{tag}watershed@{config.threshold_m:g}m"
+
+
 def classical_rooms(evidence: Evidence, config: ClassicalConfig = ClassicalConfig()) -> tuple[list[Segment], list]:
     """Segments of one watershed partition and one DP polygon (list of pixel rings) per segment."""
     if config.threshold_m is None:

@@ -10,6 +10,11 @@ search statistics. Methods:
 - ``mcts``: MCTS selection over the proposals, no refinement;
 - ``full``: MCTS with refinement (the paper's method).
 
+The search (``mcts``, ``full``) keeps, per sub-game, the better under the scoring objective of its
+own result and the classical partition's solution (``_classical_seed``; ``stats["classical_kept"]``
+counts the sub-games where the latter won): a search cut short by its budget never returns less
+than the baseline it starts from.
+
 Storeys: a point cloud of several storeys (``levels.building_storeys``: peaks of the height
 histogram) gives one *level* per storey, lowest first, each processed alone through the pipeline
 above: its own density map framed on its own points, its own wall evidence (the points between its
@@ -47,7 +52,7 @@ import torch
 from services.device import default_device
 from services.engine.mcts import SearchConfig, SearchResult, mcts
 from services.errors import Cancelled, InputError
-from services.floorplan.classical import classical_rooms
+from services.floorplan.classical import ClassicalConfig, classical_rooms, partition_name
 from services.floorplan.density import DensityMap, density_map, points_bounds
 from services.floorplan.evidence import Evidence, compute_evidence, upper_band, vertical_extent
 from services.floorplan.game import SubGame, fit_proposals, objective_for, split_games
@@ -529,6 +534,22 @@ def _search_deadline(deadline: float | None, begun: float, pixels: int) -> float
     return max(deadline - postprocess_reserve(pixels), now + MIN_SEARCH_SHARE * max(0.0, deadline - begun))
 
 
+def _classical_seed(sub: SubGame, segments: list, baseline: str | None) -> list:
+    """The classical baseline's solution within a sub-game: per segment of the ``baseline`` partition
+    (``classical.partition_name``), its proposal at the baseline's DP level (the nearest one kept)."""
+    if baseline is None:
+        return []
+    level = ClassicalConfig().d
+    by_segment: dict[int, list] = {}
+    for proposal in sub.proposals:
+        by_segment.setdefault(proposal.payload.segment, []).append(proposal)
+    return [
+        min(options, key=lambda p: abs(p.payload.d - level))
+        for index, options in by_segment.items()
+        if baseline in segments[index].sources
+    ]
+
+
 def _select(evidence, segments, proposals, options, stats, report, cancelled, deadline=None):
     """Choose and refine proposals, sub-game by sub-game, until ``deadline`` (``time.perf_counter()``,
     None: none) at the latest; returns ([(rings, segment)], total score)."""
@@ -550,6 +571,8 @@ def _select(evidence, segments, proposals, options, stats, report, cancelled, de
     budgets = _budgets(games, options.iterations, options.min_group_iterations) if games else []
     totals = {"iterations": 0, "evaluations": 0, "cache_hits": 0, "refinements": 0, "final_steps": 0}
     deadline_stops = 0
+    seeded = 0
+    baseline = partition_name(evidence) if options.segmenter is None else None
     done = 0
     total_budget = max(1, sum(budgets))
     selected: list[tuple[list[np.ndarray], int]] = []
@@ -590,6 +613,13 @@ def _select(evidence, segments, proposals, options, stats, report, cancelled, de
             for key in totals:
                 totals[key] += getattr(result.stats, key)
             deadline_stops += result.stats.stop_reason == "seconds"
+            seed = _classical_seed(sub, segments, baseline)
+            if seed:
+                with torch.no_grad():
+                    seed_score = -float(objective.scoring_loss(seed, [p.params for p in seed]))
+                if seed_score > group_score:
+                    chosen, params, group_score = seed, {p.id: p.params for p in seed}, seed_score
+                    seeded += 1
         done += budget
         score_sum += group_score
         for p in chosen:
@@ -598,6 +628,7 @@ def _select(evidence, segments, proposals, options, stats, report, cancelled, de
     stats.update(totals)
     if search:
         stats["deadline_stops"] = deadline_stops
+        stats["classical_kept"] = seeded
     stats["score"] = round(score_sum, 6)
     return selected, score_sum
 

@@ -25,11 +25,13 @@ from services.floorplan.evidence import Evidence, fill_small_holes
 
 @dataclass
 class Segment:
-    """One room segment: ``mask`` (H, W) bool; ``bbox`` = (u0, v0, u1, v1) inclusive-exclusive pixels."""
+    """One room segment: ``mask`` (H, W) bool; ``bbox`` = (u0, v0, u1, v1) inclusive-exclusive pixels;
+    ``source`` the partition it came from, ``aliases`` those of the repeats ``dedupe`` dropped for it."""
 
     mask: np.ndarray
     source: str = ""
     score: float = 1.0
+    aliases: list[str] = field(default_factory=list)
     bbox: tuple[int, int, int, int] = field(init=False)
 
     def __post_init__(self) -> None:
@@ -43,6 +45,11 @@ class Segment:
     @property
     def area(self) -> int:
         return int(self.mask.sum())
+
+    @property
+    def sources(self) -> set[str]:
+        """Every partition this segment belongs to."""
+        return {self.source, *self.aliases}
 
 
 class Segmenter(Protocol):
@@ -70,11 +77,15 @@ def iou(a: Segment, b: Segment) -> float:
 
 
 def dedupe(segments: Sequence[Segment], max_iou: float = 0.9) -> list[Segment]:
-    """Drop segments that repeat an earlier one (IoU above ``max_iou``)."""
+    """Drop segments that repeat an earlier one (IoU above ``max_iou``); the earlier one takes the
+    repeat's sources as ``aliases``."""
     kept: list[Segment] = []
     for seg in segments:
-        if all(iou(seg, other) <= max_iou for other in kept):
+        twin = next((other for other in kept if iou(seg, other) > max_iou), None)
+        if twin is None:
             kept.append(seg)
+        else:
+            twin.aliases.extend(sorted(seg.sources - twin.sources))
     return kept
 
 

@@ -144,3 +144,14 @@ def test_run_restores_the_callers_torch_threads():
         assert result.plan.rooms and torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+def test_search_never_returns_less_than_the_classical_solution():
+    """One iteration cannot find the three rooms; the search's result is compared with the classical
+    partition's solution under the same objective, and that one is kept."""
+    image, truth = three_rooms()
+    options = FloorplanOptions(method="mcts", iterations=1, min_group_iterations=1, resolution_m=MPP)
+    result = run_floorplan(image, options)
+    assert result.stats["classical_kept"] >= 1
+    score = evaluate_scene(pixel_rooms(result), truth, size=image.shape)
+    assert score.correct_rooms == 3

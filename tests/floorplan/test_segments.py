@@ -7,7 +7,14 @@ from scipy import ndimage
 
 from services.floorplan.classical import classical_rooms
 from services.floorplan.evidence import compute_evidence
-from services.floorplan.segments import ClassicalSegmenter, dynamic_markers, grow_into_walls, merge_wide_openings
+from services.floorplan.segments import (
+    ClassicalSegmenter,
+    Segment,
+    dedupe,
+    dynamic_markers,
+    grow_into_walls,
+    merge_wide_openings,
+)
 from tests.floorplan.synthetic import draw_map, rect
 
 MPP = 0.05
@@ -82,3 +89,11 @@ def test_alternative_partitions_are_named_and_cover_the_rooms():
     assert evidence.virtual[25:36, 58:63].any()
     for _, labels in parts:
         assert labels[30, 35] > 0 and labels[30, 85] > 0 and labels[30, 35] != labels[30, 85]
+
+
+def test_dedupe_keeps_the_sources_of_the_repeats() -> None:
+    mask = np.zeros((40, 40), bool)
+    mask[5:30, 5:30] = True
+    first, repeat = Segment(mask, source="a"), Segment(mask.copy(), source="b")
+    (kept,) = dedupe([first, repeat])
+    assert kept is first and kept.sources == {"a", "b"}
