@@ -183,6 +183,10 @@ class _Solution:
         self.step_s: float | None = None  # measured seconds per Adam step on this solution
         self.score_s = 0.0  # measured seconds of one scoring
 
+    def estimated_step_s(self) -> float:
+        """Seconds of one Adam step: measured, else ``BACKWARD_FACTOR`` scorings."""
+        return self.step_s if self.step_s is not None else BACKWARD_FACTOR * self.score_s
+
 
 class _Search:
     def __init__(self, game: Game, objective: Objective, config: SearchConfig):
@@ -451,8 +455,7 @@ class _Search:
         steps = self.config.final_refine_steps
         if sol is None or steps == 0:
             return 0.0
-        step_s = sol.step_s if sol.step_s is not None else BACKWARD_FACTOR * sol.score_s
-        return steps * step_s + sol.score_s
+        return steps * sol.estimated_step_s() + sol.score_s
 
     def read_out(self, deadline: float | None = None) -> SearchResult:
         """The best solution, after up to ``final_refine_steps`` Adam steps (those that fit before
@@ -482,10 +485,8 @@ class _Search:
             score, params = sol.best_score, sol.best_params
         if cfg.final_refine_steps > 0 and proposals:
             final = Refinement(proposals, cfg.learning_rate, start=params)
-            step_s = None if sol is None else sol.step_s
+            step_s = None if sol is None else sol.estimated_step_s()
             score_s = 0.0 if sol is None else sol.score_s
-            if step_s is None and sol is not None:
-                step_s = BACKWARD_FACTOR * sol.score_s
             taken = 0
             for _ in range(cfg.final_refine_steps):
                 t = time.perf_counter()

@@ -16,7 +16,7 @@ import numpy as np
 
 from services.floorplan.evidence import Evidence
 from services.floorplan.proposals import MAX_EPS_M, segment_proposals
-from services.floorplan.segments import ClassicalSegmenter, Segment
+from services.floorplan.segments import ClassicalSegmenter, Segment, partition_source
 
 
 @dataclass(frozen=True)
@@ -30,10 +30,8 @@ class ClassicalConfig:
 
 def partition_name(evidence: Evidence, config: ClassicalConfig = ClassicalConfig()) -> str:
     """The ``Segment.source`` of the classical partition's segments (``ClassicalSegmenter``'s naming)."""
-    tag = "bridged " if evidence.virtual is not None and bool(evidence.virtual.any()) else ""
-    if config.threshold_m is None:
-        return f"{tag}watershed@h{config.dynamic_m:g}m"
-    return f"{tag}watershed@{config.threshold_m:g}m"
+    tag = "bridged " if evidence.bridged else ""
+    return partition_source(tag, dynamic_m=config.dynamic_m, threshold_m=config.threshold_m)
 
 
 def classical_rooms(evidence: Evidence, config: ClassicalConfig = ClassicalConfig()) -> tuple[list[Segment], list]:

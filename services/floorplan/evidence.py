@@ -70,6 +70,11 @@ class Evidence:
     def shape(self) -> tuple[int, int]:
         return self.density.shape  # type: ignore[return-value]
 
+    @property
+    def bridged(self) -> bool:
+        """Whether the evidence has virtual walls across openings."""
+        return self.virtual is not None and bool(self.virtual.any())
+
 
 def _disk(radius_px: float) -> np.ndarray:
     r = max(1, int(round(radius_px)))

@@ -104,6 +104,11 @@ def merge_overlapping(segments: Sequence[Segment], min_overlap: float = 0.05, ma
     return out
 
 
+def partition_source(tag: str, dynamic_m: float | None = None, threshold_m: float | None = None) -> str:
+    """The ``Segment.source`` of a watershed partition: ``tag`` ("" or "bridged "), then its markers."""
+    return f"{tag}watershed@h{dynamic_m:g}m" if threshold_m is None else f"{tag}watershed@{threshold_m:g}m"
+
+
 @dataclass
 class ClassicalSegmenter:
     """Marker-based watershed of the free space on its distance transform, several marker sets.
@@ -134,7 +139,7 @@ class ClassicalSegmenter:
         """One watershed label image (H, W) int per marker set and free space: the free space as scanned
         ("scanned") and, when the evidence has virtual walls, cut along them ("bridged"; in place of
         the scanned one if that is not asked for); 0 = no room."""
-        bridged = evidence.virtual is not None and bool(evidence.virtual.any())
+        bridged = evidence.bridged
         out = []
         if "scanned" in self.free_spaces or not bridged:
             out += self._partitions(evidence.interior, evidence, "")
@@ -146,10 +151,10 @@ class ClassicalSegmenter:
         mpp = evidence.metres_per_pixel
         dist = ndimage.distance_transform_edt(free) * mpp
         step = max(1, int(self.marker_step_m / mpp))
-        marker_sets = [(f"{tag}watershed@h{h:g}m", dynamic_markers(dist, h, step)) for h in self.dynamics_m]
+        marker_sets = [(partition_source(tag, dynamic_m=h), dynamic_markers(dist, h, step)) for h in self.dynamics_m]
         min_marker_px = self.min_marker_m2 / mpp**2
         marker_sets += [
-            (f"{tag}watershed@{t:g}m", threshold_markers(dist, t, min_marker_px)) for t in self.thresholds_m
+            (partition_source(tag, threshold_m=t), threshold_markers(dist, t, min_marker_px)) for t in self.thresholds_m
         ]
         out = []
         for name, markers in marker_sets:
