@@ -68,6 +68,7 @@ class ClassicalMetric:
     rho: float = 0.15
     rho_walls: float = 0.5
     inner_m: float = 0.1
+    virtual_inner_m: float = 0.3
     neck_m: float = 1.3
     lobe_m2: float = 0.5
     device: torch.device | str = "cpu"
@@ -76,10 +77,11 @@ class ClassicalMetric:
         ev = self.evidence
         self._interior = torch.as_tensor(ev.interior, dtype=torch.float32, device=self.device)
         self._wall = torch.as_tensor(ev.wall_soft, dtype=torch.float32, device=self.device)
-        blocked = ev.wall & ~ev.interior
-        if ev.virtual is not None:
-            blocked = blocked | ev.virtual
-        self._blocked_np = blocked.astype(np.uint8)
+        real = ev.wall & ~ev.interior
+        virtual = ev.virtual if ev.virtual is not None else np.zeros_like(real)
+        self._real_np = real.astype(np.uint8)
+        self._virtual_np = (virtual & ~real).astype(np.uint8)
+        self._blocked_np = self._real_np | self._virtual_np
         self._blocked = torch.as_tensor(self._blocked_np, dtype=torch.float32, device=self.device)
 
     def crops(self, window: Window) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -103,20 +105,25 @@ class ClassicalMetric:
         - necked: the room falls apart into several lobes of at least ``lobe_m2`` when eroded by
           ``neck_m / 2`` (rooms joined through a door or an opening up to ``neck_m`` wide; 1.3 m
           scored best of 0.9 / 1.3 / 1.6 on s3d-like and s3d-plans);
-        - inner walls: wall pixels (not clutter) strictly inside the room (eroded by ``inner_m``)
-          per pixel of its outline, capped at 1 (a room drawn across the wall between two rooms).
+        - inner walls: wall pixels (not clutter) strictly inside the room (eroded by ``inner_m``; for the
+          virtual walls across openings by ``virtual_inner_m``, as they are placed at a wall's end face
+          while the segments meet on its centre line) per pixel of its outline, capped at 1 (a room
+          drawn across the wall between two rooms).
         """
         labels = np.rint(index_image.detach().cpu().numpy()).astype(np.int32)
         count = int(labels.max(initial=0))
         if count == 0:
             return 0.0, 0.0
         u0, v0, u1, v1 = window
-        blocked = self._blocked_np[v0:v1, u0:u1]
+        real = self._real_np[v0:v1, u0:u1]
+        virtual = self._virtual_np[v0:v1, u0:u1]
         mpp = self.evidence.metres_per_pixel
         radius = max(1, int(round(self.neck_m / 2 / mpp)))
         neck = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
         r_in = max(2, int(round(self.inner_m / mpp)))
         inner = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_in + 1, 2 * r_in + 1))
+        r_virtual = max(r_in, int(round(self.virtual_inner_m / mpp)))
+        inner_virtual = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_virtual + 1, 2 * r_virtual + 1))
         min_lobe = self.lobe_m2 / mpp**2
         necked = walls = 0.0
         for k in range(1, count + 1):
@@ -124,9 +131,11 @@ class ClassicalMetric:
             area = int(mask.sum())
             if area == 0:
                 continue
-            core = cv2.erode(mask, inner)
+            inside = int((cv2.erode(mask, inner) * real).sum())
+            if virtual.any():
+                inside += int((cv2.erode(mask, inner_virtual) * virtual).sum())
             outline = area - int(cv2.erode(mask, np.ones((3, 3), np.uint8)).sum())
-            walls += min(1.0, float((core * blocked).sum()) / max(outline, 1))
+            walls += min(1.0, inside / max(outline, 1))
             if area >= 2 * min_lobe:
                 _, _, stats, _ = cv2.connectedComponentsWithStats(cv2.erode(mask, neck), connectivity=4)
                 necked += float(int((stats[1:, cv2.CC_STAT_AREA] >= min_lobe).sum()) > 1)
