@@ -18,13 +18,14 @@ _PAGE = resource.getpagesize()
 
 
 def seconds_summary(seconds: list[float]) -> dict[str, float | None]:
-    """Median, 90th percentile and mean of per-item wall-clock seconds (None when empty)."""
+    """Median, 90th percentile, maximum and mean of per-item wall-clock seconds (None when empty)."""
     if not seconds:
-        return {"median": None, "p90": None, "mean": None}
+        return {"median": None, "p90": None, "max": None, "mean": None}
     values = np.asarray(seconds, dtype=np.float64)
     return {
         "median": float(np.median(values)),
         "p90": float(np.percentile(values, 90)),
+        "max": float(values.max()),
         "mean": float(values.mean()),
     }
 

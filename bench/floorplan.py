@@ -258,7 +258,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     """One line per (method, data): P/R/F1 in percent, mean IoU, seconds per scene, peak MiB, failures."""
     header = (
         f"{'method':<10} {'data':<20} {'n':>3}  {'room P/R/F1':<17} {'corner P/R/F1':<17} {'angle P/R/F1':<17} "
-        f"{'mIoU':>5}  {'s med':>7} {'s p90':>7} {'MiB':>7} {'fail':>4}"
+        f"{'mIoU':>5}  {'s med':>7} {'s p90':>7} {'s max':>7} {'MiB':>7} {'fail':>4}"
     )
     lines = [header, "-" * len(header)]
     for row in rows:
@@ -271,10 +271,10 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             cells[1] = f"Bormann R {_pct(row['bormann']['recall'])}"
             cells[2] = f"Bormann P {_pct(row['bormann']['precision'])}"
         seconds = row["seconds"]
-        timing = [f"{seconds[k]:.2f}" if seconds[k] is not None else "-" for k in ("median", "p90")]
+        timing = [f"{seconds[k]:.2f}" if seconds[k] is not None else "-" for k in ("median", "p90", "max")]
         lines.append(
             f"{row['method']:<10} {row['data'][:20]:<20} {row['scenes']:>3}  {cells[0]:<17} {cells[1]:<17} "
-            f"{cells[2]:<17} {_pct(report.get('mean_iou')):>5}  {timing[0]:>7} {timing[1]:>7} "
+            f"{cells[2]:<17} {_pct(report.get('mean_iou')):>5}  {timing[0]:>7} {timing[1]:>7} {timing[2]:>7} "
             f"{row['peak_memory_mib']:>7.1f} {len(row['failures']):>4}"
         )
     return "\n".join(lines)
