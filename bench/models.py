@@ -1,14 +1,15 @@
 """Benchmark of the learned parts: held-out scores, inference time, and the classical stand-ins.
 
-    .venv/bin/python bench/models.py [--scenes 20] [--seed 7000000] [--threads 1]
+    .venv/bin/python bench/models.py [--scenes 12] [--seed 7000000] [--threads 1] [--segmenter-only]
 
 Metric network: RMSE / Spearman of predicted vs true IoU on fresh simulated scenes, the share of
 perturbed plans the ground-truth plan beats, ms per call (forward, and forward + backward w.r.t. F).
 Segmenter: proposal recall (IoU >= 0.7) and precision, learned (``LearnedSegmenter``, as the pipeline
 calls it) against the classical segmenter, on the same evidence: fresh simulated scans loaded by the
-pipeline (``load_input``: density framing and wall extent from the points), occupancy-like renderings
-of simulated plans, and the real occupancy maps of ../shared/real_data read by the pipeline's reader
-(LGPL, Fraunhofer IPA, academic and non-commercial use; skipped when absent).
+pipeline (``load_input``: density framing, wall and top-band extents from the points; evidence as
+``run_floorplan`` computes it), occupancy-like renderings of the same plans at the pipeline's
+resolution, and the real occupancy maps of ../shared/real_data read by the pipeline's reader (LGPL,
+Fraunhofer IPA, academic and non-commercial use; skipped when absent).
 Prints a table and writes bench/results/models.json.
 """
 
@@ -28,7 +29,14 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from models.metric import load_metric_network  # noqa: E402
-from models.scenes import Scene, occupancy_like, occupancy_scene, plan_to_pixels, simulated_scenes  # noqa: E402
+from models.scenes import (  # noqa: E402
+    Scene,
+    occupancy_like,
+    occupancy_scene,
+    pipeline_view,
+    plan_to_pixels,
+    simulated_scenes,
+)
 from models.segmenter import LearnedSegmenter  # noqa: E402
 from models.train_metric import evaluate, ranking_set, validation_set  # noqa: E402
 from models.train_segmenter import proposal_scores  # noqa: E402
@@ -86,7 +94,9 @@ def sim_cases(preset: str, count: int, seed: int) -> list[MapCase]:
         plan = sim_scene.plan
         plan.rooms = [room for room in plan.rooms if room.level in (None, 0)]
         scene = Scene(dmap.image, plan_to_pixels(plan, dmap.transform), mpp, name=f"{preset}-{seed}-{index}")
-        evidence = compute_evidence(dmap.image, mpp, loaded.known_free, wall_extent=loaded.wall_extent)
+        evidence = compute_evidence(
+            dmap.image, mpp, loaded.known_free, wall_extent=loaded.wall_extent, upper_extent=loaded.upper_extent
+        )
         cases.append(MapCase(scene, evidence))
     return cases
 
@@ -170,16 +180,21 @@ def main() -> int:
     parser.add_argument("--iterations", type=int, default=30, help="MCTS iterations of the end-to-end comparison")
     parser.add_argument("--seconds", type=float, default=15.0, help="search time limit per scene")
     parser.add_argument("--furnitures", action="store_true", help="also the real maps with furniture drawn in")
+    parser.add_argument("--segmenter-only", action="store_true", help="only the segmenter's proposal scores")
+    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "models.json")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     scenes = simulated_scenes(args.preset, args.scenes, seed=args.seed)
     results: dict = {"preset": args.preset, "scenes": args.scenes, "seed": args.seed}
-    results["metric"] = bench_metric(scenes)
-    print("metric", json.dumps(results["metric"]), flush=True)
+    if not args.segmenter_only:
+        results["metric"] = bench_metric(scenes)
+        print("metric", json.dumps(results["metric"]), flush=True)
     results["segmenter_sim"] = score_segmenters(sim_cases(args.preset, args.scenes, args.seed))
     print("segmenter_sim", json.dumps(results["segmenter_sim"]), flush=True)
     rng = np.random.default_rng(args.seed)
-    results["segmenter_occupancy_like"] = score_segmenters(map_cases([occupancy_like(s, rng) for s in scenes]))
+    results["segmenter_occupancy_like"] = score_segmenters(
+        map_cases([occupancy_like(pipeline_view(s), rng) for s in scenes])
+    )
     if REAL_MAPS.is_dir():
         for variant in ("", "_furnitures") if args.furnitures else ("",):
             real = []
@@ -191,14 +206,17 @@ def main() -> int:
             print(key, json.dumps(results[key]), flush=True)
     else:
         print(f"real occupancy maps absent ({REAL_MAPS}): skipped")
-    if args.pipeline_scenes > 0:
+    if args.pipeline_scenes > 0 and not args.segmenter_only:
         results["pipeline"] = bench_pipeline(
             args.preset, args.pipeline_scenes, args.seed, args.iterations, args.seconds
         )
-    m = results["metric"]
-    print(f"metric network ({args.scenes} fresh {args.preset} scenes)")
-    print(f"  RMSE {m['rmse']:.4f}  Spearman {m['spearman']:.4f}  GT beats perturbed {m['gt_beats_perturbed']:.4f}")
-    print(f"  ms/call 256x256: forward {m['ms_forward_256']:.2f}, forward+backward {m['ms_forward_backward_256']:.2f}")
+    if "metric" in results:
+        m = results["metric"]
+        print(f"metric network ({args.scenes} fresh {args.preset} scenes)")
+        print(f"  RMSE {m['rmse']:.4f}  Spearman {m['spearman']:.4f}  GT beats perturbed {m['gt_beats_perturbed']:.4f}")
+        print(
+            f"  ms/call 256x256: forward {m['ms_forward_256']:.2f}, forward+backward {m['ms_forward_backward_256']:.2f}"
+        )
     print(
         f"{'segmenter data':32s} {'method':10s} {'recall':>7s} {'prec.':>7s} {'rooms':>6s} {'segs':>6s} {'ms/map':>8s}"
     )
@@ -216,9 +234,8 @@ def main() -> int:
                 f"  {name:18s} {v['room_precision']:.3f} / {v['room_recall']:.3f} / {v['room_f1']:.3f}  "
                 f"{v['corner_f1']:.3f}  {v['seconds_per_scene']:.1f}"
             )
-    out = ROOT / "bench" / "results" / "models.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=2))
     return 0
 
 

@@ -2,7 +2,14 @@
 
 Sources: the scan simulator (``services.sim``), real occupancy maps with human room segmentations
 (walls = dense, as the pipeline reads them), and occupancy-like renderings of simulated plans (thin
-walls with door gaps, clutter and speckle) so that the segmenter also generalises to laser maps.
+walls with door gaps, clutter and speckle, known free floor) so that the segmenter also generalises to
+laser maps.
+
+A simulated scene comes in two framings: the paper's 256 x 256 density map (``Scene.density``, what the
+metric network sees) and, in ``Scene.pipeline``, the map the pipeline itself builds from the scan
+(``services.floorplan.pipeline.load_levels``: its resolution, its framing, and the vertical extent of
+the points as wall evidence), from which ``scene_evidence`` computes the pipeline's ``Evidence``:
+what the room segmenter sees at run time.
 """
 
 from __future__ import annotations
@@ -28,6 +35,9 @@ class Scene:
     masks: np.ndarray = field(default=None)  # type: ignore[assignment]
     name: str = ""
     free: np.ndarray | None = None  # known free space (occupancy maps)
+    wall_extent: np.ndarray | None = None  # vertical extent of the points (point clouds, see ``compute_evidence``)
+    upper_extent: np.ndarray | None = None  # the same for the storey's top band
+    pipeline: Scene | None = None  # the same scene as the pipeline loads it (simulated scenes)
 
     def __post_init__(self) -> None:
         if self.masks is None:
@@ -47,37 +57,95 @@ def plan_to_pixels(plan, transform) -> list[np.ndarray]:
     return rooms
 
 
+def scene_evidence(scene: Scene):
+    """The pipeline's ``Evidence`` of ``scene`` (``compute_evidence`` as ``pipeline.py`` calls it: known
+    free space of occupancy maps, vertical extents of point clouds, else the density map alone)."""
+    from services.floorplan.evidence import compute_evidence
+
+    return compute_evidence(
+        scene.density,
+        scene.metres_per_pixel,
+        scene.free,
+        wall_extent=scene.wall_extent,
+        upper_extent=scene.upper_extent,
+    )
+
+
+def pipeline_view(scene: Scene) -> Scene:
+    """The scene as the pipeline loads it: ``scene.pipeline`` where there is one, else the scene itself."""
+    return scene.pipeline if scene.pipeline is not None else scene
+
+
+def _first_storey_rooms(plan) -> None:
+    plan.rooms = [room for room in plan.rooms if room.level in (None, 0)]
+
+
 def simulated_scene(preset: str, seed: int, index: int, size: int = 256) -> Scene:
     """Scene ``index`` of the simulator (``services.sim.generate_scene``): the density map of its scan in the
-    ``size`` px frame (``services.floorplan.density``) and its ground-truth rooms (first storey)."""
+    ``size`` px frame (``services.floorplan.density``) and its ground-truth rooms (first storey); in
+    ``pipeline`` the same scan loaded by the pipeline (``load_levels``, first level, default options)."""
     from services.floorplan.density import density_map
+    from services.floorplan.pipeline import FloorplanOptions, load_levels
     from services.sim import generate_scene
 
     sim_scene = generate_scene(preset, seed, index)
     density = density_map(sim_scene.points, size=size)
     plan = sim_scene.plan
-    plan.rooms = [room for room in plan.rooms if room.level in (None, 0)]
+    _first_storey_rooms(plan)
+    name = f"{preset}-{seed}-{index}"
+    level = load_levels(sim_scene.points, FloorplanOptions())[0]
+    transform = level.density.transform
+    pipeline = Scene(
+        level.density.image.astype(np.float32),
+        plan_to_pixels(plan, transform),
+        transform.metres_per_pixel,
+        name=name + "-pipeline",
+        wall_extent=None if level.wall_extent is None else level.wall_extent.astype(np.uint16),
+        upper_extent=None if level.upper_extent is None else level.upper_extent.astype(np.uint16),
+    )
     return Scene(
         density.image.astype(np.float32),
         plan_to_pixels(plan, density.transform),
         density.transform.metres_per_pixel,
-        name=f"{preset}-{seed}-{index}",
+        name=name,
+        pipeline=pipeline,
     )
+
+
+CACHE_VERSION = "v2"  # v2: with the pipeline's framing and wall extents
+
+
+def _scene_arrays(scene: Scene, prefix: str) -> dict[str, np.ndarray]:
+    out = {f"{prefix}density": scene.density, f"{prefix}mpp": scene.metres_per_pixel, f"{prefix}name": scene.name}
+    out[f"{prefix}count"] = len(scene.rooms_px)
+    out.update({f"{prefix}room{i}": r for i, r in enumerate(scene.rooms_px)})
+    for key in ("wall_extent", "upper_extent"):
+        if getattr(scene, key) is not None:
+            out[prefix + key] = getattr(scene, key)
+    return out
+
+
+def _scene_from(f, prefix: str) -> Scene:
+    rooms = [f[f"{prefix}room{i}"] for i in range(int(f[f"{prefix}count"]))]
+    extents = {k: f.get(prefix + k) for k in ("wall_extent", "upper_extent")}
+    return Scene(f[f"{prefix}density"], rooms, float(f[f"{prefix}mpp"]), name=str(f[f"{prefix}name"]), **extents)
 
 
 def _cached(path: Path | None, make) -> Scene:
     if path is not None and path.is_file():
         with np.load(path) as f:
-            rooms = [f[f"room{i}"] for i in range(int(f["count"]))]
-            return Scene(f["density"], rooms, float(f["mpp"]), name=str(f["name"]))
+            scene = _scene_from(f, "")
+            if "p_density" in f:
+                scene.pipeline = _scene_from(f, "p_")
+            return scene
     scene = make()
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        rooms = {f"room{i}": r for i, r in enumerate(scene.rooms_px)}
+        arrays = _scene_arrays(scene, "")
+        if scene.pipeline is not None:
+            arrays.update(_scene_arrays(scene.pipeline, "p_"))
         tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez_compressed(
-            tmp, density=scene.density, mpp=scene.metres_per_pixel, name=scene.name, count=len(scene.rooms_px), **rooms
-        )
+        np.savez_compressed(tmp, **arrays)
         tmp.replace(path)
     return scene
 
@@ -89,13 +157,14 @@ def simulated_scenes(
 
     ``preset``: a preset name, or several separated by commas, used in turn (scene i: preset i mod k).
 
-    ``cache_dir``: keep each simulated scene there as .npz and reuse it (simulation is deterministic).
+    ``cache_dir``: keep each simulated scene (both framings) there as .npz and reuse it (simulation is
+    deterministic).
     """
     names = [name.strip() for name in preset.split(",") if name.strip()]
     scenes = []
     for i in range(count):
         name = names[i % len(names)]
-        path = Path(cache_dir) / f"{name}-{size}-{seed}-{i}.npz" if cache_dir is not None else None
+        path = Path(cache_dir) / f"{name}-{size}-{seed}-{i}.{CACHE_VERSION}.npz" if cache_dir is not None else None
         scenes.append(_cached(path, lambda n=name, i=i: simulated_scene(n, seed, i, size)))
         if progress:
             progress(i + 1, count)
@@ -116,8 +185,10 @@ def occupancy_scene(map_path: Path, segmentation_path: Path, metres_per_pixel: f
 
 
 def occupancy_like(scene: Scene, rng: np.random.Generator) -> Scene:
-    """An occupancy-map-like rendering of a scene's ground truth: thin walls on room outlines, door gaps
-    between touching rooms and to the outside, furniture blobs and speckle; same ground-truth rooms."""
+    """An occupancy-map-like rendering of a scene's ground truth, as ``occupancy_scene`` reads a laser map:
+    density 1 on thin walls along the room outlines (door gaps between touching rooms and to the outside),
+    furniture blobs and speckle, 0 elsewhere; ``free``: the known free floor in and just around the rooms.
+    Same ground-truth rooms."""
     labels = scene.labels
     h, w = labels.shape
     mpp = scene.metres_per_pixel
@@ -136,18 +207,16 @@ def occupancy_like(scene: Scene, rng: np.random.Generator) -> Scene:
                 cv2.rectangle(
                     walls, (int(us[j]) - door, int(vs[j]) - door), (int(us[j]) + door, int(vs[j]) + door), 0, -1
                 )
-    density = np.where(
-        cv2.dilate((labels > 0).astype(np.uint8), np.ones((7, 7), np.uint8)) > 0,
-        np.float32(rng.uniform(0.0, 0.25)),
-        np.float32(0.0),
-    )
+    near_rooms = cv2.dilate((labels > 0).astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    density = np.zeros((h, w), np.float32)
     density[walls > 0] = 1.0
     inside = np.argwhere(labels > 0)
-    for _ in range(int(rng.integers(0, 12)) if len(inside) else 0):  # furniture: outlines or solid boxes
+    for _ in range(int(rng.integers(0, 8)) if len(inside) else 0):  # furniture: outlines or solid boxes
         v, u = inside[int(rng.integers(len(inside)))]
         hu, hv = (int(x) for x in rng.integers(1, max(2, int(0.4 / mpp)), size=2))
         fill = 1 if rng.random() < 0.5 else -1
         cv2.rectangle(density, (int(u) - hu, int(v) - hv), (int(u) + hu, int(v) + hv), 1.0, fill)
-    speckle = rng.random((h, w)) < rng.uniform(0, 0.004)
+    speckle = (rng.random((h, w)) < rng.uniform(0, 0.004)) & near_rooms
     density[speckle] = 1.0
-    return Scene(density, scene.rooms_px, mpp, masks=scene.masks, name=scene.name + "-occ")
+    free = near_rooms & (density == 0)
+    return Scene(density, scene.rooms_px, mpp, masks=scene.masks, name=scene.name + "-occ", free=free)

@@ -1,6 +1,11 @@
-"""Room segmenter: a small U-Net from a density map to room-interior and room-boundary maps, and the
-extraction of room instances at several thresholds (MonteFloor's room segments, Sec. "Generating Room
+"""Room segmenter: a small U-Net from the pipeline's evidence to room-interior and room-boundary maps, and
+the extraction of room instances at several thresholds (MonteFloor's room segments, Sec. "Generating Room
 Proposals"; the paper uses Mask R-CNN, here a U-Net without torchvision).
+
+Input: the channels of ``services.floorplan.evidence.Evidence`` (``evidence_channels``: density scaled to
+walls = 1, wall pixels, room interior, virtual walls across openings), which read alike for scanned
+point clouds and laser occupancy maps, resampled to the network's working resolution
+(``WORK_MPP``, the checkpoint's ``metres_per_pixel``); the maps come back at the evidence's resolution.
 
 Instances: a pixel is a room pixel when ``interior > 0.5``; seeds are the room pixels with
 ``boundary < t``; each seed component is grown back over the room pixels by watershed on the boundary
@@ -22,13 +27,13 @@ from skimage.segmentation import watershed
 from torch import nn
 
 from models.loading import load_network
-from models.metric import prepare_density
 from services.errors import InputError
 
 WEIGHTS = Path(__file__).resolve().parent / "weights" / "segmenter.pt"
 THRESHOLDS = (0.2, 0.4, 0.6, 0.8)
 EROSIONS_M = (0.0, 0.2, 0.4)  # seed erosions: separate rooms joined by openings narrower than twice these
-FREE_FLOOR_LEVEL = 0.1  # density given to known free floor without points (training range 0-0.25)
+CHANNELS = ("density", "wall", "interior", "virtual")  # evidence_channels, in this order
+WORK_MPP = 0.08  # the network's working resolution, metres per pixel
 MAX_PIXELS = 16_000_000
 
 
@@ -44,23 +49,26 @@ def _double_conv(c_in: int, c_out: int) -> nn.Sequential:
 
 
 class RoomSegmenter(nn.Module):
-    """U-Net: density (B, 1, H, W) in [0, 1] -> logits (B, 2, H, W) of (room interior, room boundary); any H, W."""
+    """U-Net: evidence channels (B, C, H, W) in [0, 1] (``CHANNELS``) -> logits (B, 2, H, W) of (room interior,
+    room boundary); any H, W."""
 
-    def __init__(self, width: int = 16, levels: int = 4) -> None:
+    def __init__(self, width: int = 16, levels: int = 4, in_channels: int = len(CHANNELS)) -> None:
         super().__init__()
-        self.width, self.levels = width, levels
+        self.width, self.levels, self.in_channels = width, levels, in_channels
         chans = [width * 2**i for i in range(levels + 1)]
-        self.down = nn.ModuleList([_double_conv(1, chans[0])])
+        self.down = nn.ModuleList([_double_conv(in_channels, chans[0])])
         self.down.extend(_double_conv(chans[i], chans[i + 1]) for i in range(levels))
         self.up = nn.ModuleList(_double_conv(chans[i + 1] + chans[i], chans[i]) for i in reversed(range(levels)))
         self.out = nn.Conv2d(chans[0], 2, 1)
 
-    def forward(self, density: torch.Tensor) -> torch.Tensor:
-        if density.dim() != 4 or density.shape[1] != 1:
-            raise InputError(f"segmenter wants a density map of shape (B, 1, H, W), got {tuple(density.shape)}")
-        h, w = density.shape[-2:]
+    def forward(self, channels: torch.Tensor) -> torch.Tensor:
+        if channels.dim() != 4 or channels.shape[1] != self.in_channels:
+            raise InputError(
+                f"segmenter wants evidence of shape (B, {self.in_channels}, H, W), got {tuple(channels.shape)}"
+            )
+        h, w = channels.shape[-2:]
         step = 2**self.levels
-        x = nnf.pad(prepare_density(density), (0, (-w) % step, 0, (-h) % step))
+        x = nnf.pad(channels.clamp(0.0, 1.0), (0, (-w) % step, 0, (-h) % step))
         skips = []
         for i, block in enumerate(self.down):
             x = block(x if i == 0 else nnf.max_pool2d(x, 2))
@@ -81,50 +89,78 @@ def _build_segmenter(checkpoint: dict) -> RoomSegmenter:
 def load_segmenter(device: torch.device | str | None = None, path: Path | None = None) -> RoomSegmenter:
     """The shipped segmenter in eval mode on ``device`` (default: CUDA if present), loaded once per process.
 
-    ``network.metres_per_pixel`` holds the typical resolution of its training maps (None if unknown).
+    ``network.metres_per_pixel`` holds its working resolution (None if unknown: maps are not resampled).
     """
     return load_network("segmenter", Path(path) if path is not None else WEIGHTS, _build_segmenter, device)  # type: ignore[return-value]
+
+
+def _check_size(size: int) -> None:
+    if size > MAX_PIXELS:
+        from services.errors import LimitExceeded
+
+        raise LimitExceeded(f"a map of {size} pixels exceeds the segmenter's limit of {MAX_PIXELS}")
 
 
 def _check_density(density: np.ndarray) -> np.ndarray:
     density = np.asarray(density)
     if density.ndim != 2 or min(density.shape) < 8:
         raise InputError(f"density map must be a 2D array of at least 8x8 pixels, got shape {density.shape}")
-    if density.size > MAX_PIXELS:
-        from services.errors import LimitExceeded
-
-        raise LimitExceeded(f"density map of {density.size} pixels exceeds the segmenter's limit of {MAX_PIXELS}")
+    _check_size(density.size)
     density = density.astype(np.float32)
     if not np.isfinite(density).all():
         raise InputError("density map holds NaN or infinite values")
     return np.clip(density, 0.0, 1.0)
 
 
+def as_evidence(source, metres_per_pixel: float | None = None, free: np.ndarray | None = None):
+    """``source`` if it is an ``Evidence``, else the evidence of a density map (H, W) in [0, 1] at
+    ``metres_per_pixel`` (default ``WORK_MPP``) with known free space ``free`` (occupancy maps)."""
+    from services.floorplan.evidence import Evidence, compute_evidence
+
+    if isinstance(source, Evidence):
+        _check_size(source.density.size)
+        return source
+    density = _check_density(source)
+    return compute_evidence(density, metres_per_pixel or WORK_MPP, free)
+
+
+def evidence_channels(evidence) -> np.ndarray:
+    """The network's input (C, H, W) float32 in [0, 1] from an ``Evidence``, channels as ``CHANNELS``."""
+    virtual = evidence.virtual if evidence.virtual is not None else np.zeros(evidence.shape, bool)
+    return np.stack([np.clip(evidence.density, 0.0, 1.0), evidence.wall, evidence.interior, virtual]).astype(np.float32)
+
+
+def resample(channels: np.ndarray, scale: float) -> np.ndarray:
+    """(C, H, W) maps scaled by ``scale`` (area averaging when shrinking: thin walls become faint, not lost)."""
+    if abs(scale - 1.0) < 0.02:
+        return channels
+    h, w = channels.shape[-2:]
+    size = (max(8, round(w * scale)), max(8, round(h * scale)))
+    mode = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+    return np.stack([cv2.resize(c, size, interpolation=mode) for c in channels])
+
+
+def working_channels(evidence, metres_per_pixel: float = WORK_MPP) -> np.ndarray:
+    """``evidence_channels`` resampled to ``metres_per_pixel`` (training and inference go through here)."""
+    return resample(evidence_channels(evidence), evidence.metres_per_pixel / metres_per_pixel)
+
+
 @torch.no_grad()
 def predict_maps(
-    density: np.ndarray,
+    source,
     network: RoomSegmenter | None = None,
     metres_per_pixel: float | None = None,
+    free: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Density (H, W) in [0, 1] -> (interior, boundary) probabilities (H, W) float32.
-
-    With ``metres_per_pixel`` the map is resampled to the network's training resolution and back.
-    """
-    density = _check_density(density)
+    """Evidence (or a density map (H, W), see ``as_evidence``) -> (interior, boundary) probabilities (H, W)
+    float32 at the evidence's resolution; the network runs at its working resolution."""
+    evidence = as_evidence(source, metres_per_pixel, free)
     network = network if network is not None else load_segmenter()
-    h, w = density.shape
-    image = density
-    train_mpp = getattr(network, "metres_per_pixel", None)
-    scale = metres_per_pixel / train_mpp if metres_per_pixel and train_mpp else 1.0
-    if abs(scale - 1.0) > 0.1:
-        size = (max(8, round(w * scale)), max(8, round(h * scale)))
-        # a max-filter before shrinking keeps thin walls visible
-        if scale < 1.0:
-            k = int(np.ceil(1.0 / scale))
-            image = cv2.dilate(image, np.ones((k, k), np.uint8))
-        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+    h, w = evidence.shape
+    work_mpp = getattr(network, "metres_per_pixel", None) or evidence.metres_per_pixel
+    image = working_channels(evidence, work_mpp)
     device = next(network.parameters()).device
-    logits = network(torch.from_numpy(np.ascontiguousarray(image))[None, None].to(device))
+    logits = network(torch.from_numpy(np.ascontiguousarray(image))[None].to(device))
     probs = torch.sigmoid(logits)[0].cpu().numpy()
     if probs.shape[-2:] != (h, w):
         probs = np.stack([cv2.resize(p, (w, h), interpolation=cv2.INTER_LINEAR) for p in probs])
@@ -187,7 +223,7 @@ def _iou_boxed(crop: np.ndarray, box: tuple[slice, slice], area: int, other: np.
 
 
 def segment_instances(
-    density: np.ndarray,
+    source,
     thresholds: Sequence[float] = THRESHOLDS,
     network: RoomSegmenter | None = None,
     metres_per_pixel: float | None = None,
@@ -195,26 +231,19 @@ def segment_instances(
     erosions_m: Sequence[float] = EROSIONS_M,
     free: np.ndarray | None = None,
 ) -> list[np.ndarray]:
-    """Room segments of a density map (H, W): list of (H, W) bool masks over all ``thresholds`` and seed
-    erosions (metres; converted with ``metres_per_pixel``, else with the network's training resolution).
-
-    ``free`` (H, W) bool: known free floor (occupancy maps); its zero-density pixels get FREE_FLOOR_LEVEL.
-    """
+    """Room segments of an ``Evidence`` or a density map (H, W) (``as_evidence``: ``metres_per_pixel``,
+    known free space ``free``): list of (H, W) bool masks over all ``thresholds`` and seed erosions (metres)."""
     network = network if network is not None else load_segmenter()
-    if free is not None:
-        density = np.where((np.asarray(density) == 0) & free, FREE_FLOOR_LEVEL, density).astype(np.float32)
-    interior, boundary = predict_maps(density, network, metres_per_pixel)
-    mpp = metres_per_pixel or getattr(network, "metres_per_pixel", None) or 0.07
-    erosions = [e / mpp for e in erosions_m]
+    evidence = as_evidence(source, metres_per_pixel, free)
+    interior, boundary = predict_maps(evidence, network)
+    erosions = [e / evidence.metres_per_pixel for e in erosions_m]
     return instances_from_maps(interior, boundary, thresholds, min_area_px, erosions_px=erosions)
 
 
 class LearnedSegmenter:
     """The pipeline's ``Segmenter`` interface (``services.floorplan.segments``) on the learned segmenter:
-    evidence -> room segments over all thresholds, plus the paper's merges of overlapping segments.
-
-    Free pixels of the evidence with zero density (an occupancy map's free space reads 0, as the outside)
-    are given FREE_FLOOR_LEVEL, as a scanned floor; without it the network cannot tell rooms from outside."""
+    evidence -> room segments over all thresholds and seed erosions, plus the paper's merges of
+    overlapping segments."""
 
     def __init__(
         self,
@@ -235,9 +264,7 @@ class LearnedSegmenter:
 
         mpp = evidence.metres_per_pixel
         network = load_segmenter(self.device, self.path)
-        # free floor with no density (occupancy maps: free = 0 like the outside) gets a scanned floor's faint level
-        density = np.where((evidence.density == 0) & evidence.free, FREE_FLOOR_LEVEL, evidence.density)
-        interior, boundary = predict_maps(density.astype(np.float32), network, mpp)
+        interior, boundary = predict_maps(evidence, network)
         erosions = [e / mpp for e in self.erosions_m]
         min_area = max(1, int(self.min_area_m2 / mpp**2))
         masks = instances_from_maps(interior, boundary, self.thresholds, min_area, erosions_px=erosions)
