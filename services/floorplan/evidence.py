@@ -35,6 +35,7 @@ class EvidenceConfig:
     virtual_wall: float = 0.5
     min_wall_run_m: float = 0.6
     corner_m: float = 0.1  # a wall run ending this close to a crossing wall is a corner, not an opening
+    jamb_m: float = 0.5  # ... unless the other side is a stub sticking out of a wall by up to this; 0: off
     wall_min_extent_m: float = 0.2
     upper_reach_m: float = 0.1
     upper_min_coverage: float = 0.5
@@ -163,12 +164,16 @@ def join_dotted_walls(wall: np.ndarray, gap_px: float, min_run_px: float, theta:
     return joined
 
 
-def _row_bridges(wall: np.ndarray, max_gap_px: float, min_run_px: float, corner_px: float) -> np.ndarray:
+def _row_bridges(
+    wall: np.ndarray, max_gap_px: float, min_run_px: float, corner_px: float, jamb_px: float = 0.0
+) -> np.ndarray:
     """Row gaps of at most ``max_gap_px`` between two wall pixels of which at least one is the free
     end of a wall along the row: part of a row run of ``min_run_px``, not of a column run (at a
     T-junction the wall along the row ends in a crossing wall, and its line does not go on). The
     other side may be the end of a crossing wall that stops up to ``corner_px`` short of the row
-    (a wall drawn one pixel shorter than its neighbour): (H, W) bool."""
+    (a wall drawn one pixel shorter than its neighbour). A row run that ends at a T-junction is
+    bridged too where the other side is a jamb: a stub sticking out of a crossing wall by up to
+    ``jamb_px`` along the row, the wall's line going on beyond the opening: (H, W) bool."""
     run = max(3, int(round(min_run_px))) | 1  # odd kernels: an even one shifts the opening by a pixel
     corner = max(1, int(round(corner_px)))
     src = wall.astype(np.uint8)
@@ -184,16 +189,30 @@ def _row_bridges(wall: np.ndarray, max_gap_px: float, min_run_px: float, corner_
     right = np.minimum.accumulate(np.where(target, cols, w)[:, ::-1], axis=1)[:, ::-1]
     inside = (left >= 0) & (right < w) & ~target
     rows = np.broadcast_to(np.arange(h)[:, None], (h, w))
-    ends = free_end[rows, np.clip(left, 0, w - 1)] | free_end[rows, np.clip(right, 0, w - 1)]
+    lo, hi = np.clip(left, 0, w - 1), np.clip(right, 0, w - 1)
+    ends = free_end[rows, lo] | free_end[rows, hi]
+    if jamb_px > 0:
+        reach_jamb = 2 * int(round(jamb_px)) + 1
+        # The crossing wall a jamb stands on is straight over twice a run: the edges of a slanted wall
+        # (a staircase of pixels in this frame) are no jambs.
+        straight = cv2.morphologyEx(src, cv2.MORPH_OPEN, np.ones((2 * run + 1, 1), np.uint8))
+        jamb = wall & ~along & ~(across > 0) & (cv2.dilate(straight, np.ones((1, reach_jamb), np.uint8)) > 0)
+        ends |= (along[rows, lo] & jamb[rows, hi]) | (jamb[rows, lo] & along[rows, hi])
     return inside & (right - left - 1 <= max_gap_px) & ends
 
 
 def bridge_openings(
-    wall: np.ndarray, max_gap_px: float, min_run_px: float, corner_px: float = 2.0, theta: float | None = None
+    wall: np.ndarray,
+    max_gap_px: float,
+    min_run_px: float,
+    corner_px: float = 2.0,
+    theta: float | None = None,
+    jamb_px: float = 0.0,
 ) -> np.ndarray:
     """Virtual walls: gaps of up to ``max_gap_px`` in a wall line (a wall run of at least ``min_run_px``
     on one side, a wall on the other), along the two dominant wall directions; bridging pixels only.
-    A run ending within ``corner_px`` of a crossing wall is a corner or a T-junction, not an opening.
+    A run ending within ``corner_px`` of a crossing wall is a corner or a T-junction, not an opening,
+    unless the other side is a jamb sticking out of a crossing wall by up to ``jamb_px`` (``_row_bridges``).
     Two parallel walls (a corridor) are never bridged: neither runs across the gap between them.
     ``theta``: the dominant direction (default: ``dominant_angle(wall)``)."""
     if not wall.any():
@@ -207,7 +226,7 @@ def bridge_openings(
         forward = cv2.getRotationMatrix2D((w / 2, h / 2), np.degrees(angle), 1.0)
         forward[:, 2] += (size - w) / 2, (size - h) / 2
         turned = cv2.warpAffine(wall.astype(np.uint8), forward, (size, size), flags=cv2.INTER_NEAREST) > 0
-        rows = _row_bridges(turned, max_gap_px, min_run_px, corner_px).astype(np.uint8)
+        rows = _row_bridges(turned, max_gap_px, min_run_px, corner_px, jamb_px).astype(np.uint8)
         back = cv2.warpAffine(rows, forward, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderValue=0)
         bridged |= back > 0
     return bridged & ~wall
@@ -346,7 +365,12 @@ def compute_evidence(
     interior = fill_small_holes(free, filled_px) & ~structural
     virtual = (
         bridge_openings(
-            structural, config.max_opening_m / mpp, config.min_wall_run_m / mpp, config.corner_m / mpp, direction
+            structural,
+            config.max_opening_m / mpp,
+            config.min_wall_run_m / mpp,
+            config.corner_m / mpp,
+            direction,
+            config.jamb_m / mpp,
         )
         & interior
         if config.max_opening_m > 0

@@ -61,6 +61,40 @@ def test_open_front_of_a_cubicle_is_bridged(stub_px: int) -> None:
     assert not bridged[50:90, 30:110].any()  # and nothing inside the cubicle
 
 
+def _open_side_wall(stub_px: int) -> np.ndarray:
+    """Two rooms stacked on the left, one room on the right; the wall between the lower-left room and
+    the right room is missing but for a stub of ``stub_px`` standing on the bottom wall, in the line
+    of the wall between the upper-left room and the right room (which ends in a T-junction)."""
+    wall = np.zeros((200, 200), bool)
+    wall[20:24, 20:180] = wall[176:180, 20:180] = True  # top and bottom walls
+    wall[20:180, 20:24] = wall[20:180, 176:180] = True  # left and right walls
+    wall[98:102, 20:100] = True  # between the two left rooms, ending in the wall below
+    wall[20:102, 98:102] = True  # between the upper-left room and the right room: T-junction at row 100
+    wall[176 - stub_px : 176, 98:102] = True  # the jamb on the bottom wall
+    return wall
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0])
+def test_opening_between_a_t_junction_and_a_jamb_is_bridged(angle: float) -> None:
+    rotation = cv2.getRotationMatrix2D((100, 100), angle, 1.0)
+    turn = cv2.warpAffine(_open_side_wall(10).astype(np.uint8), rotation, (200, 200), flags=cv2.INTER_NEAREST) > 0
+    bridged = bridge_openings(turn, max_gap_px=80, min_run_px=20, corner_px=2, theta=np.radians(-angle), jamb_px=15)
+
+    def at(x: float, y: float) -> bool:
+        u, v = rotation @ np.array([x, y, 1.0])
+        return bool(bridged[int(round(v)) - 2 : int(round(v)) + 3, int(round(u)) - 2 : int(round(u)) + 3].any())
+
+    assert all(at(100, y) for y in range(108, 162, 6))  # the missing wall's line is closed
+    assert not at(60, 140) and not at(140, 60)  # nothing else inside the rooms
+
+
+def test_t_junction_without_a_jamb_opposite_is_not_bridged() -> None:
+    without_stub = bridge_openings(_open_side_wall(0), max_gap_px=80, min_run_px=20, corner_px=2, theta=0.0, jamb_px=15)
+    assert not without_stub[104:172, 95:105].any()  # a room's wall ending in a T-junction does not cross the room
+    no_jamb_rule = bridge_openings(_open_side_wall(10), max_gap_px=80, min_run_px=20, corner_px=2, theta=0.0)
+    assert not no_jamb_rule[104:164, 95:105].any()
+
+
 def test_dotted_walls_are_joined_along_the_walls_only() -> None:
     wall = np.zeros((100, 200), bool)
     wall[50, 10:190:4] = True  # a wall sampled every 4 px (3 px gaps)
