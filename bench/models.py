@@ -1,6 +1,6 @@
 """Benchmark of the learned parts: held-out scores, inference time, and the classical stand-ins.
 
-    .venv/bin/python bench/models.py [--scenes 12] [--seed 7000000] [--threads 1] [--segmenter-only]
+    .venv/bin/python bench/models.py [--scenes 12] [--seed 7000000] [--threads 1] [--segmenter-only | --metric-only]
 
 Metric network: RMSE / Spearman of predicted vs true IoU on fresh simulated scenes, the share of
 perturbed plans the ground-truth plan beats, ms per call (forward, and forward + backward w.r.t. F).
@@ -38,7 +38,7 @@ from models.scenes import (  # noqa: E402
     simulated_scenes,
 )
 from models.segmenter import LearnedSegmenter  # noqa: E402
-from models.train_metric import evaluate, ranking_set, validation_set  # noqa: E402
+from models.train_metric import evaluate, ranking_set, scenes_for, validation_set  # noqa: E402
 from models.train_segmenter import proposal_scores  # noqa: E402
 
 REAL_MAPS = ROOT.parent / "shared" / "real_data" / "occupancy_maps"
@@ -53,9 +53,13 @@ def time_ms(fn, repeats: int = 20) -> float:
 
 
 def bench_metric(scenes: list[Scene]) -> dict:
+    """Held-out scores of the shipped metric network on ``scenes`` as it sees them (``scenes_for``: an
+    evidence network gets the scans as the pipeline loads them, at its working resolution)."""
     network = load_metric_network("cpu")
+    scenes = scenes_for(network, scenes)
     scores = evaluate(network, validation_set(scenes, 8, 11), ranking_set(scenes, 16, 12))
-    density = torch.rand(1, 1, 256, 256)
+    scores["inputs"] = "evidence" if network.evidence_channels > 1 else "density"
+    density = torch.rand(1, network.evidence_channels, 256, 256)
     index = torch.randint(0, 8, (1, 1, 256, 256)).float()
 
     def forward() -> None:
@@ -136,16 +140,19 @@ def bench_pipeline(preset: str, count: int, seed: int, iterations: int, seconds:
     from services.floorplan.pipeline import FloorplanOptions, run_floorplan
     from services.sim import generate_scene
 
+    network = load_metric_network("cpu")
     variants = {
         "classical": {},
         "learned segmenter": {"segmenter": LearnedSegmenter(device="cpu")},
-        "learned metric": {"metric": NetworkMetric(load_metric_network("cpu"))},
-        "learned both": {
-            "segmenter": LearnedSegmenter(device="cpu"),
-            "metric": NetworkMetric(load_metric_network("cpu")),
-        },
+        "learned metric": {"metric": NetworkMetric(network)},
+        "learned both": {"segmenter": LearnedSegmenter(device="cpu"), "metric": NetworkMetric(network)},
     }
     out: dict = {}
+    if network.evidence_channels > 1 and not hasattr(NetworkMetric, "bind"):
+        # An evidence network needs the map's Evidence (models.metric.EvidenceMetric); NetworkMetric
+        # does not hand it over yet, so the learned-metric variants cannot run end to end.
+        print("pipeline: NetworkMetric cannot feed an evidence metric network yet: learned-metric variants skipped")
+        del variants["learned metric"], variants["learned both"]
     for name, parts in variants.items():
         scores, start = [], time.perf_counter()
         for index in range(count):
@@ -181,6 +188,7 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=15.0, help="search time limit per scene")
     parser.add_argument("--furnitures", action="store_true", help="also the real maps with furniture drawn in")
     parser.add_argument("--segmenter-only", action="store_true", help="only the segmenter's proposal scores")
+    parser.add_argument("--metric-only", action="store_true", help="only the metric network's scores")
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "models.json")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -189,6 +197,19 @@ def main() -> int:
     if not args.segmenter_only:
         results["metric"] = bench_metric(scenes)
         print("metric", json.dumps(results["metric"]), flush=True)
+    if not args.metric_only:
+        bench_segmenters(args, scenes, results)
+    if args.pipeline_scenes > 0 and not (args.segmenter_only or args.metric_only):
+        results["pipeline"] = bench_pipeline(
+            args.preset, args.pipeline_scenes, args.seed, args.iterations, args.seconds
+        )
+    print_results(args, results)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=2))
+    return 0
+
+
+def bench_segmenters(args: argparse.Namespace, scenes: list[Scene], results: dict) -> None:
     results["segmenter_sim"] = score_segmenters(sim_cases(args.preset, args.scenes, args.seed))
     print("segmenter_sim", json.dumps(results["segmenter_sim"]), flush=True)
     rng = np.random.default_rng(args.seed)
@@ -206,10 +227,9 @@ def main() -> int:
             print(key, json.dumps(results[key]), flush=True)
     else:
         print(f"real occupancy maps absent ({REAL_MAPS}): skipped")
-    if args.pipeline_scenes > 0 and not args.segmenter_only:
-        results["pipeline"] = bench_pipeline(
-            args.preset, args.pipeline_scenes, args.seed, args.iterations, args.seconds
-        )
+
+
+def print_results(args: argparse.Namespace, results: dict) -> None:
     if "metric" in results:
         m = results["metric"]
         print(f"metric network ({args.scenes} fresh {args.preset} scenes)")
@@ -217,9 +237,11 @@ def main() -> int:
         print(
             f"  ms/call 256x256: forward {m['ms_forward_256']:.2f}, forward+backward {m['ms_forward_backward_256']:.2f}"
         )
-    print(
-        f"{'segmenter data':32s} {'method':10s} {'recall':>7s} {'prec.':>7s} {'rooms':>6s} {'segs':>6s} {'ms/map':>8s}"
-    )
+    if any(key.startswith("segmenter_") for key in results):
+        print(
+            f"{'segmenter data':32s} {'method':10s} {'recall':>7s} {'prec.':>7s} {'rooms':>6s} {'segs':>6s} "
+            f"{'ms/map':>8s}"
+        )
     for key, value in results.items():
         if key.startswith("segmenter_"):
             for method, s in value.items():
@@ -234,9 +256,6 @@ def main() -> int:
                 f"  {name:18s} {v['room_precision']:.3f} / {v['room_recall']:.3f} / {v['room_f1']:.3f}  "
                 f"{v['corner_f1']:.3f}  {v['seconds_per_scene']:.1f}"
             )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2))
-    return 0
 
 
 if __name__ == "__main__":

@@ -229,7 +229,8 @@ def nonempty(masks: np.ndarray) -> np.ndarray:
 def augment_scene(
     density: np.ndarray, plans: Sequence[Plan], rng: np.random.Generator, max_shift: int = 16
 ) -> tuple[np.ndarray, list[Plan]]:
-    """Rotate by k * 90 degrees, maybe mirror, and shift (zero fill) a density map (H, W) and plans on it.
+    """Rotate by k * 90 degrees, maybe mirror, and shift (zero fill) a density map (H, W) (or a stack of
+    maps (C, H, W), all transformed alike) and plans on it.
 
     Vertices are transformed exactly, so a plan's raster after augmentation is the augmented raster.
     """
@@ -239,17 +240,17 @@ def augment_scene(
     image = density
     plans = [[np.asarray(room, dtype=np.float64) for room in plan] for plan in plans]
     for _ in range(k):  # np.rot90 (counter-clockwise): (u, v) -> (v, W - 1 - u)
-        width = image.shape[1]
-        image = np.rot90(image)
+        width = image.shape[-1]
+        image = np.rot90(image, axes=(-2, -1))
         plans = [[np.stack([r[:, 1], width - 1 - r[:, 0]], axis=1) for r in plan] for plan in plans]
     if flip:  # mirror: u -> W - 1 - u
-        width = image.shape[1]
-        image = image[:, ::-1]
+        width = image.shape[-1]
+        image = image[..., ::-1]
         plans = [[np.stack([width - 1 - r[:, 0], r[:, 1]], axis=1) for r in plan] for plan in plans]
-    h, w = image.shape
+    h, w = image.shape[-2:]
     shifted = np.zeros_like(image)
-    shifted[max(0, dv) : min(h, h + dv), max(0, du) : min(w, w + du)] = image[
-        max(0, -dv) : min(h, h - dv), max(0, -du) : min(w, w - du)
+    shifted[..., max(0, dv) : min(h, h + dv), max(0, du) : min(w, w + du)] = image[
+        ..., max(0, -dv) : min(h, h - dv), max(0, -du) : min(w, w - du)
     ]
     offset = np.array([du, dv], dtype=np.float64)
     return np.ascontiguousarray(shifted), [[r + offset for r in plan] for plan in plans]

@@ -12,14 +12,23 @@ computed differentiably from F:
 - edges ``tanh(|dF/du| + |dF/dv|)`` (forward differences): room outlines and walls between rooms.
 
 The network is fully convolutional with global average and max pooling, so it runs on any map size,
-and it is differentiable w.r.t. F (refinement back-propagates through it). The density map enters as
-its square root (``prepare_density``): scan maps normalised by a percentile have faint walls.
+and it is differentiable w.r.t. F (refinement back-propagates through it).
+
+Map channels (``evidence_channels`` of the checkpoint):
+
+- 4 (the shipped weights' kind when ``metres_per_pixel`` is set): the pipeline's ``Evidence`` as the
+  room segmenter reads it (``models.segmenter.evidence_channels``: density scaled so walls = 1, wall,
+  interior, virtual walls) at the working resolution ``metres_per_pixel`` (0.08 m/px). ``EvidenceMetric``
+  holds a map's evidence and plays the pipeline's ``SceneMetric``: it crops the evidence at the window,
+  resamples it and F (area averaging, differentiable w.r.t. F) to the working resolution and calls f;
+- 1 (older weights): the density map's square root (``prepare_density``), at the map's resolution.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import torch
 import torch.nn.functional as nnf
 from torch import nn
@@ -61,25 +70,105 @@ def _block(c_in: int, c_out: int) -> nn.Sequential:
 
 
 class MetricNetwork(nn.Module):
-    """f(I, F(P)) -> predicted IoU in [0, 1]; forward(density (B,1,H,W), index_image (B,1,H,W)) -> (B,)."""
+    """f(I, F(P)) -> predicted IoU in [0, 1]; forward(maps (B,C,H,W), index_image (B,1,H,W)) -> (B,).
 
-    def __init__(self, width: int = 16) -> None:
+    ``maps``: the density map (C = 1) or the evidence channels (C = ``evidence_channels``, see module doc).
+    """
+
+    def __init__(self, width: int = 16, evidence_channels: int = 1, metres_per_pixel: float | None = None) -> None:
         super().__init__()
         self.width = width
-        chans = [1 + PLAN_CHANNELS, width, 2 * width, 4 * width, 4 * width, 8 * width]
+        self.evidence_channels = evidence_channels
+        self.metres_per_pixel = metres_per_pixel
+        chans = [evidence_channels + PLAN_CHANNELS, width, 2 * width, 4 * width, 4 * width, 8 * width]
         self.features = nn.Sequential(*[_block(a, b) for a, b in zip(chans[:-1], chans[1:], strict=True)])
         self.head = nn.Sequential(nn.Linear(2 * chans[-1], 4 * width), nn.ReLU(inplace=True), nn.Linear(4 * width, 1))
 
-    def forward(self, density: torch.Tensor, index_image: torch.Tensor) -> torch.Tensor:
-        if density.dim() != 4 or density.shape[1] != 1 or density.shape != index_image.shape:
+    def scene_metric(self, evidence) -> EvidenceMetric | None:
+        """The pipeline's ``SceneMetric`` on the map's ``evidence`` (None for a density-only network)."""
+        return EvidenceMetric(self, evidence) if self.evidence_channels > 1 else None
+
+    def forward(self, maps: torch.Tensor, index_image: torch.Tensor) -> torch.Tensor:
+        c = self.evidence_channels
+        if (
+            maps.dim() != 4
+            or index_image.dim() != 4
+            or maps.shape[1] != c
+            or index_image.shape[1] != 1
+            or maps.shape[0] != index_image.shape[0]
+            or maps.shape[2:] != index_image.shape[2:]
+        ):
+            hint = " (evidence weights: call through models.metric.EvidenceMetric)" if c > 1 else ""
             raise InputError(
-                f"metric network wants density and index image of shape (B, 1, H, W), "
-                f"got {tuple(density.shape)} and {tuple(index_image.shape)}"
+                f"metric network wants maps (B, {c}, H, W) and an index image (B, 1, H, W), "
+                f"got {tuple(maps.shape)} and {tuple(index_image.shape)}{hint}"
             )
-        x = torch.cat([prepare_density(density), encode_plan(index_image)], dim=1)
+        maps = prepare_density(maps) if c == 1 else maps.clamp(0.0, 1.0)
+        x = torch.cat([maps, encode_plan(index_image)], dim=1)
         x = self.features(x)
         pooled = torch.cat([x.mean(dim=(2, 3)), x.amax(dim=(2, 3))], dim=1)
         return torch.sigmoid(self.head(pooled)).squeeze(1)
+
+
+def working_size(shape: tuple[int, int], scale: float) -> tuple[int, int]:
+    """(h, w) of a map of ``shape`` scaled by ``scale``, as ``models.segmenter.resample`` sizes it."""
+    if abs(scale - 1.0) < 0.02:
+        return int(shape[0]), int(shape[1])
+    return max(8, round(shape[0] * scale)), max(8, round(shape[1] * scale))
+
+
+def resample_index(index_image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """F (B, 1, H, W) at ``size`` (area averaging when shrinking, bilinear when growing), differentiable."""
+    if tuple(index_image.shape[-2:]) == tuple(size):
+        return index_image
+    if size[0] <= index_image.shape[-2] and size[1] <= index_image.shape[-1]:
+        return nnf.interpolate(index_image, size=size, mode="area")
+    return nnf.interpolate(index_image, size=size, mode="bilinear", align_corners=False)
+
+
+def working_maps(evidence, metres_per_pixel: float) -> np.ndarray:
+    """The evidence channels (4, h, w) float32 of an ``Evidence`` at ``metres_per_pixel`` (training and
+    ``EvidenceMetric`` go through here)."""
+    from models.segmenter import working_channels
+
+    return working_channels(evidence, metres_per_pixel)
+
+
+class EvidenceMetric:
+    """The pipeline's ``SceneMetric`` for an evidence network: holds the map's ``Evidence``.
+
+    ``metric(density, index_image, window)`` (the ``SceneMetric`` call; ``density`` is ignored, the
+    evidence is used instead) crops the evidence channels at ``window`` (u0, v0, u1, v1) of the full map,
+    resamples them and F to the network's working resolution and returns f as a scalar tensor.
+    """
+
+    def __init__(self, network: MetricNetwork, evidence, device: torch.device | str | None = None) -> None:
+        from models.segmenter import evidence_channels
+
+        self.network = network
+        self.device = device if device is not None else next(network.parameters()).device
+        self.channels = evidence_channels(evidence)
+        work = network.metres_per_pixel or evidence.metres_per_pixel
+        self.scale = evidence.metres_per_pixel / work
+        self._cache: dict[tuple, torch.Tensor] = {}
+
+    def maps(self, window: tuple[int, int, int, int]) -> torch.Tensor:
+        """The network's map input (1, C, h, w) for ``window`` at the working resolution (cached)."""
+        if window not in self._cache:
+            from models.segmenter import resample
+
+            u0, v0, u1, v1 = window
+            crop = np.ascontiguousarray(self.channels[:, v0:v1, u0:u1])
+            maps = resample(crop, self.scale) if crop.shape[1] >= 8 and crop.shape[2] >= 8 else crop
+            if len(self._cache) > 64:
+                self._cache.clear()
+            self._cache[window] = torch.from_numpy(np.ascontiguousarray(maps))[None].to(self.device)
+        return self._cache[window]
+
+    def __call__(self, density: torch.Tensor, index_image: torch.Tensor, window: tuple[int, int, int, int]):
+        maps = self.maps(tuple(int(x) for x in window))
+        index = resample_index(index_image[None, None].to(maps.dtype), tuple(maps.shape[-2:]))
+        return self.network(maps, index)[0]
 
 
 def load_metric_network(device: torch.device | str | None = None, path: Path | None = None) -> MetricNetwork:

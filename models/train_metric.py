@@ -5,6 +5,12 @@ perturbations and proposal-like plans), renders F(P) with the engine's soft rast
 image the pipeline feeds f at run time), and minimises the RMSE between f and the matched IoU with
 Adam (lr 1e-3, cosine decay). Validation on held-out scenes: RMSE, Spearman rank correlation, and
 how often the ground-truth plan scores above its perturbed versions.
+
+``inputs="evidence"`` (the default): each scene is taken as the pipeline loads it
+(``models.scenes.pipeline_view``), its ``Evidence`` (``scene_evidence``) resampled to the working resolution
+``metres_per_pixel`` (``models.metric.working_maps``), the ground-truth rooms scaled with it
+(``evidence_scene``); plans, F and the target are made at that resolution. ``inputs="density"``: the
+older network on the 256 x 256 density map.
 """
 
 from __future__ import annotations
@@ -19,8 +25,12 @@ import torch
 from scipy.stats import spearmanr
 
 from models import data
-from models.metric import WEIGHTS, MetricNetwork
-from models.scenes import Scene
+from models.metric import WEIGHTS, MetricNetwork, working_maps
+from models.scenes import Scene, pipeline_view, scene_evidence
+from services.errors import InputError
+
+EVIDENCE_CHANNELS = 4  # models.segmenter.CHANNELS
+WORK_MPP = 0.08
 
 ProgressFn = Callable[[int, int, dict], None]
 
@@ -34,15 +44,44 @@ class MetricTrainConfig:
     val_preset: str = "s3d-like"
     train_scenes: int = 320
     val_scenes: int = 40
-    steps: int = 1100
+    steps: int = 1800
     batch_size: int = 8
     lr: float = 1e-3
     width: int = 12
-    val_every: int = 100
+    val_every: int = 200
     val_plans_per_scene: int = 6
     ranking_plans_per_scene: int = 12
     threads: int = 1
+    inputs: str = "evidence"  # "evidence": the pipeline's evidence at metres_per_pixel; "density": sqrt(density)
+    metres_per_pixel: float = WORK_MPP
     out: Path = field(default_factory=lambda: WEIGHTS)
+
+
+@dataclass
+class EvidenceScene:
+    """A scene at the metric network's working resolution: ``density`` holds the evidence channels (C, h, w)
+    (``models.metric.working_maps``), ``rooms_px`` the ground-truth rooms in its pixels."""
+
+    density: np.ndarray
+    rooms_px: list[np.ndarray]
+    name: str = ""
+
+
+def evidence_scene(scene: Scene, metres_per_pixel: float = WORK_MPP) -> EvidenceScene:
+    """``scene`` as the pipeline loads it and computes its evidence, at ``metres_per_pixel``."""
+    view = pipeline_view(scene)
+    maps = working_maps(scene_evidence(view), metres_per_pixel)
+    h, w = view.density.shape
+    su, sv = maps.shape[2] / w, maps.shape[1] / h
+    rooms = [np.stack([(r[:, 0] + 0.5) * su - 0.5, (r[:, 1] + 0.5) * sv - 0.5], axis=1) for r in view.rooms_px]
+    return EvidenceScene(maps, rooms, view.name)
+
+
+def scenes_for(network: MetricNetwork, scenes: Sequence[Scene]) -> list:
+    """``scenes`` as ``network`` sees them: ``evidence_scene`` for an evidence network, else unchanged."""
+    if network.evidence_channels == 1:
+        return list(scenes)
+    return [evidence_scene(s, network.metres_per_pixel or WORK_MPP) for s in scenes]
 
 
 def render_index_image(plan: Sequence[np.ndarray], shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
@@ -58,35 +97,53 @@ def render_index_image(plan: Sequence[np.ndarray], shape: tuple[int, int], rng: 
         return index_image(masks, order).numpy().astype(np.float32)
 
 
-def make_example(scene: Scene, rng: np.random.Generator, plan: data.Plan | None = None, augment: bool = True):
-    """(density (H, W), F(P) (H, W), target) for one plan of ``scene`` (a sampled one unless ``plan`` is given).
+def make_example(
+    scene: Scene | EvidenceScene, rng: np.random.Generator, plan: data.Plan | None = None, augment: bool = True
+):
+    """(maps, F(P) (H, W), target) for one plan of ``scene`` (a sampled one unless ``plan`` is given); maps:
+    the density (H, W) of a ``Scene``, the evidence channels (C, H, W) of an ``EvidenceScene``.
 
-    The density map and both plans go through the same rotation / flip / shift (vertices transformed
+    The maps and both plans go through the same rotation / flip / shift (vertices transformed
     exactly, so F is rendered from polygons as at run time).
     """
     density, gt_plan = scene.density, scene.rooms_px
+    shape = density.shape[-2:]
     if plan is None:
-        plan = data.sample_plan(gt_plan, data.plan_masks(gt_plan, density.shape), rng)
+        plan = data.sample_plan(gt_plan, data.plan_masks(gt_plan, shape), rng)
     if augment:
         density, (gt_plan, plan) = data.augment_scene(density, [gt_plan, plan], rng)
-        density = data.random_gain(density, rng)
-    shape = density.shape
+        if density.ndim == 2:  # the density map's percentile normalisation varies; evidence is scaled to walls
+            density = data.random_gain(density, rng)
+    shape = density.shape[-2:]
     gt_masks = data.plan_masks(gt_plan, shape)
     pred_masks = data.plan_masks(plan, shape)
     target = data.plan_score(data.nonempty(gt_masks), data.nonempty(pred_masks))
     return density.astype(np.float32), render_index_image(plan, shape, rng), target
 
 
+def _pad(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    h, w = image.shape[-2:]
+    pad = [(0, 0)] * (image.ndim - 2) + [(0, shape[0] - h), (0, shape[1] - w)]
+    return np.pad(image, pad) if (h, w) != tuple(shape) else image
+
+
 def _batch(examples: list[tuple[np.ndarray, np.ndarray, float]]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    density = torch.from_numpy(np.stack([e[0] for e in examples]))[:, None]
-    index = torch.from_numpy(np.stack([e[1] for e in examples]))[:, None]
+    """Stacked maps (B, C, H, W), F (B, 1, H, W) and targets; maps of different sizes are zero-padded
+    at the bottom / right to the largest (no evidence, no room)."""
+    shape = (max(e[1].shape[0] for e in examples), max(e[1].shape[1] for e in examples))
+    maps = np.stack([_pad(e[0], shape) for e in examples])
+    density = torch.from_numpy(maps[:, None] if maps.ndim == 3 else maps)
+    index = torch.from_numpy(np.stack([_pad(e[1], shape) for e in examples]))[:, None]
     target = torch.tensor([e[2] for e in examples], dtype=torch.float32)
     return density, index, target
 
 
 @torch.no_grad()
 def predict(network: MetricNetwork, examples: list, batch_size: int = 16) -> np.ndarray:
+    """f of each example; maps of different sizes are scored one at a time (no padding, as at run time)."""
     network.eval()
+    if examples and len({e[1].shape for e in examples}) > 1:
+        batch_size = 1
     out = []
     for start in range(0, len(examples), batch_size):
         density, index, _ = _batch(examples[start : start + batch_size])
@@ -144,7 +201,14 @@ def train_metric(
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    network = MetricNetwork(width=config.width)
+    if config.inputs == "evidence":
+        train = [s if isinstance(s, EvidenceScene) else evidence_scene(s, config.metres_per_pixel) for s in train]
+        val = [s if isinstance(s, EvidenceScene) else evidence_scene(s, config.metres_per_pixel) for s in val]
+        network = MetricNetwork(config.width, EVIDENCE_CHANNELS, config.metres_per_pixel)
+    elif config.inputs == "density":
+        network = MetricNetwork(width=config.width)
+    else:
+        raise InputError(f"metric inputs must be 'evidence' or 'density', got {config.inputs!r}")
     optimiser = torch.optim.Adam(network.parameters(), lr=config.lr)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=max(1, config.steps))
     val_examples = validation_set(val, config.val_plans_per_scene, config.seed + 1)
@@ -183,7 +247,11 @@ def save_metric(network: MetricNetwork, history: dict, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     checkpoint = {
         "kind": "metric",
-        "config": {"width": network.width},
+        "config": {
+            "width": network.width,
+            "evidence_channels": network.evidence_channels,
+            "metres_per_pixel": network.metres_per_pixel,
+        },
         "state_dict": network.state_dict(),
         "final": history.get("final", {}),
         "train_config": history.get("config", {}),

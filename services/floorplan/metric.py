@@ -35,6 +35,7 @@ import cv2
 import numpy as np
 import torch
 
+from services.errors import InputError
 from services.floorplan.evidence import Evidence
 
 Window = tuple[int, int, int, int]  # (u0, v0, u1, v1) pixels, end-exclusive
@@ -177,9 +178,25 @@ class ClassicalMetric:
 
 @dataclass
 class NetworkMetric:
-    """Adapter of a learned ``MetricNetwork`` (forward(density (B,1,H,W), index (B,1,H,W)) -> (B,))."""
+    """Adapter of a learned metric network: a density-only one is called as forward(density (B,1,H,W),
+    index (B,1,H,W)) -> (B,); one that reads the evidence gives its own metric for the map's evidence
+    (``network.scene_metric(evidence)``), so it needs ``bind`` first (the pipeline binds it)."""
 
     network: torch.nn.Module
+    evidence: Evidence | None = None
+
+    def __post_init__(self) -> None:
+        make = getattr(self.network, "scene_metric", None)
+        self._scene = make(self.evidence) if make is not None and self.evidence is not None else None
+        self._needs_evidence = getattr(self.network, "evidence_channels", 1) > 1
+
+    def bind(self, evidence: Evidence) -> NetworkMetric:
+        """This metric on the map of ``evidence``."""
+        return NetworkMetric(self.network, evidence)
 
     def __call__(self, density: torch.Tensor, index_image: torch.Tensor, window: Window) -> torch.Tensor:
+        if self._scene is not None:
+            return self._scene(density, index_image, window)
+        if self._needs_evidence:
+            raise InputError("this metric network reads the map's evidence: call NetworkMetric.bind(evidence) first")
         return self.network(density[None, None], index_image[None, None])[0]

@@ -556,6 +556,8 @@ def _select(evidence, segments, proposals, options, stats, report, cancelled, de
     device = torch.device(options.device) if options.device else default_device()
     density = torch.as_tensor(evidence.density, dtype=torch.float32, device=device)
     metric = options.metric or ClassicalMetric(evidence, device=device)
+    if hasattr(metric, "bind"):
+        metric = metric.bind(evidence)
     search = options.search and options.method in ("mcts", "full")
     refine = options.refine and options.method == "full"
     if refine and options.fit_steps:

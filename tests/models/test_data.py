@@ -21,6 +21,17 @@ def test_augment_moves_plan_and_map_together(scenes):
         assert _iou(rendered, moved > 0.5) == 1.0
 
 
+def test_augment_moves_a_stack_of_maps_like_one_map(scenes):
+    scene = scenes[1]
+    image = data.plan_masks(scene.rooms_px, scene.density.shape).any(0).astype(np.float32)
+    stack = np.stack([scene.density, image])
+    for seed in range(6):
+        one, (plan_one,) = data.augment_scene(image, [scene.rooms_px], np.random.default_rng(seed))
+        both, (plan_both,) = data.augment_scene(stack, [scene.rooms_px], np.random.default_rng(seed))
+        assert both.shape == (2, *one.shape) and np.array_equal(both[1], one)
+        assert all(np.allclose(a, b) for a, b in zip(plan_one, plan_both, strict=True))
+
+
 def test_plan_score_rewards_the_ground_truth(scenes):
     scene = scenes[1]
     gt = scene.masks

@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 import torch
 
 from models import data
-from models.metric import MetricNetwork, encode_plan, load_metric_network
-from models.train_metric import MetricTrainConfig, make_example, save_metric, train_metric
+from models.metric import EvidenceMetric, MetricNetwork, encode_plan, load_metric_network
+from models.scenes import scene_evidence
+from models.train_metric import (
+    MetricTrainConfig,
+    evidence_scene,
+    make_example,
+    save_metric,
+    scenes_for,
+    train_metric,
+)
 from services.errors import InputError, ModelError
 
 
@@ -82,9 +91,66 @@ def test_tiny_training_lowers_the_loss_and_is_reproducible(scenes):
         assert torch.equal(a, b)
 
 
+def test_evidence_scene_scales_rooms_with_the_evidence(scenes):
+    scene = scenes[2]  # 0.06 m/px -> 0.08 m/px
+    work = evidence_scene(scene, 0.08)
+    assert work.density.shape == (4, 72, 72)
+    rooms = data.plan_masks(work.rooms_px, work.density.shape[1:])
+    native = scene.masks.astype(np.float32)
+    resized = np.stack([cv2.resize(m, (72, 72), interpolation=cv2.INTER_AREA) for m in native]) > 0.5
+    for a, b in zip(rooms, resized, strict=True):
+        assert (a & b).sum() / (a | b).sum() > 0.9
+
+
+def test_old_density_checkpoints_still_load(tmp_path, scenes):
+    path = tmp_path / "old.pt"
+    torch.manual_seed(0)
+    network = MetricNetwork(width=8)
+    torch.save({"kind": "metric", "config": {"width": 8}, "state_dict": network.state_dict()}, path)
+    loaded = load_metric_network("cpu", path=path)
+    assert loaded.evidence_channels == 1
+    density, index = _inputs(scenes[0])
+    assert torch.equal(loaded(density, index), network.eval()(density, index))
+
+
+def test_evidence_network_wants_its_channels():
+    network = MetricNetwork(width=8, evidence_channels=4, metres_per_pixel=0.08).eval()
+    with pytest.raises(InputError, match="EvidenceMetric"):
+        network(torch.rand(1, 1, 32, 32), torch.rand(1, 1, 32, 32))
+    assert network(torch.rand(2, 4, 40, 33), torch.rand(2, 1, 40, 33)).shape == (2,)
+
+
+def test_evidence_metric_is_a_differentiable_scene_metric_on_windows(scenes):
+    torch.manual_seed(0)
+    network = MetricNetwork(width=8, evidence_channels=4, metres_per_pixel=0.08).eval()
+    scene = scenes[3]
+    metric = EvidenceMetric(network, scene_evidence(scene))
+    masks = torch.from_numpy(scene.masks.astype(np.float32))
+    full = (masks * torch.arange(1, len(masks) + 1).view(-1, 1, 1)).sum(0)
+    for window in [(0, 0, 96, 96), (10, 20, 70, 90)]:
+        u0, v0, u1, v1 = window
+        index = full[v0:v1, u0:u1].clone().requires_grad_(True)
+        value = metric(torch.zeros(v1 - v0, u1 - u0), index, window)
+        assert value.shape == () and 0.0 <= float(value.detach()) <= 1.0
+        value.backward()
+        assert index.grad is not None and float(index.grad.abs().sum()) > 0
+    assert metric.maps((0, 0, 96, 96)).shape == (1, 4, 72, 72)
+
+
+def test_tiny_evidence_training_saves_a_loadable_evidence_network(tmp_path, scenes):
+    config = MetricTrainConfig(steps=4, batch_size=3, width=8, val_every=2, val_plans_per_scene=2)
+    config.ranking_plans_per_scene = 3
+    network, history = train_metric(config, scenes[:3], scenes[3:])
+    save_metric(network, history, tmp_path / "metric.pt")
+    loaded = load_metric_network("cpu", path=tmp_path / "metric.pt")
+    assert (loaded.evidence_channels, loaded.metres_per_pixel) == (4, 0.08)
+    assert np.isfinite(history["final"]["rmse"])
+
+
 def test_shipped_network_loads_and_is_fast_enough_to_call():
     network = load_metric_network("cpu")
-    out = network(torch.zeros(1, 1, 256, 256), torch.zeros(1, 1, 256, 256))
+    c = network.evidence_channels
+    out = network(torch.zeros(1, c, 256, 256), torch.zeros(1, 1, 256, 256))
     assert out.shape == (1,)
 
 
@@ -93,10 +159,24 @@ def test_ground_truth_plan_outranks_its_perturbations_on_fresh_scenes():
     from models.train_metric import predict, ranking_set
 
     network = load_metric_network("cpu")
-    groups = ranking_set(simulated_scenes("s3d-like", 3, seed=9_100_000), 12, seed=3)
+    groups = ranking_set(scenes_for(network, simulated_scenes("s3d-like", 3, seed=9_100_000)), 12, seed=3)
     wins = total = 0
     for truth, others in groups:
         scores = predict(network, [truth, *others])
         wins += int((scores[0] > scores[1:]).sum())
         total += len(others)
     assert total >= 20 and wins / total >= 0.9
+
+
+def test_pipeline_runs_with_the_shipped_metric_network(scenes):
+    """run_floorplan binds NetworkMetric to the map's evidence; unbound, it says what it needs."""
+    from services.floorplan.metric import NetworkMetric
+    from services.floorplan.pipeline import FloorplanOptions, run_floorplan
+
+    metric = NetworkMetric(load_metric_network("cpu"))
+    with pytest.raises(InputError, match="bind"):
+        metric(torch.zeros(16, 16), torch.zeros(16, 16), (0, 0, 16, 16))
+    scene = scenes[0]
+    options = FloorplanOptions(method="full", iterations=8, resolution_m=scene.metres_per_pixel, metric=metric)
+    result = run_floorplan(scene.density, options)
+    assert result.plan.rooms and all(room.polygon.is_valid for room in result.plan.rooms)
