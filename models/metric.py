@@ -110,13 +110,6 @@ class MetricNetwork(nn.Module):
         return torch.sigmoid(self.head(pooled)).squeeze(1)
 
 
-def working_size(shape: tuple[int, int], scale: float) -> tuple[int, int]:
-    """(h, w) of a map of ``shape`` scaled by ``scale``, as ``models.segmenter.resample`` sizes it."""
-    if abs(scale - 1.0) < 0.02:
-        return int(shape[0]), int(shape[1])
-    return max(8, round(shape[0] * scale)), max(8, round(shape[1] * scale))
-
-
 def resample_index(index_image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     """F (B, 1, H, W) at ``size`` (area averaging when shrinking, bilinear when growing), differentiable."""
     if tuple(index_image.shape[-2:]) == tuple(size):
@@ -124,14 +117,6 @@ def resample_index(index_image: torch.Tensor, size: tuple[int, int]) -> torch.Te
     if size[0] <= index_image.shape[-2] and size[1] <= index_image.shape[-1]:
         return nnf.interpolate(index_image, size=size, mode="area")
     return nnf.interpolate(index_image, size=size, mode="bilinear", align_corners=False)
-
-
-def working_maps(evidence, metres_per_pixel: float) -> np.ndarray:
-    """The evidence channels (4, h, w) float32 of an ``Evidence`` at ``metres_per_pixel`` (training and
-    ``EvidenceMetric`` go through here)."""
-    from models.segmenter import working_channels
-
-    return working_channels(evidence, metres_per_pixel)
 
 
 class EvidenceMetric:

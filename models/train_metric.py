@@ -8,7 +8,7 @@ how often the ground-truth plan scores above its perturbed versions.
 
 ``inputs="evidence"`` (the default): each scene is taken as the pipeline loads it
 (``models.scenes.pipeline_view``), its ``Evidence`` (``scene_evidence``) resampled to the working resolution
-``metres_per_pixel`` (``models.metric.working_maps``), the ground-truth rooms scaled with it
+``metres_per_pixel`` (``models.segmenter.working_channels``), the ground-truth rooms scaled with it
 (``evidence_scene``); plans, F and the target are made at that resolution. ``inputs="density"``: the
 older network on the 256 x 256 density map.
 """
@@ -25,11 +25,12 @@ import torch
 from scipy.stats import spearmanr
 
 from models import data
-from models.metric import WEIGHTS, MetricNetwork, working_maps
+from models.metric import WEIGHTS, MetricNetwork
 from models.scenes import Scene, pipeline_view, scene_evidence
+from models.segmenter import CHANNELS, working_channels
 from services.errors import InputError
 
-EVIDENCE_CHANNELS = 4  # models.segmenter.CHANNELS
+EVIDENCE_CHANNELS = len(CHANNELS)
 WORK_MPP = 0.08
 
 ProgressFn = Callable[[int, int, dict], None]
@@ -60,7 +61,7 @@ class MetricTrainConfig:
 @dataclass
 class EvidenceScene:
     """A scene at the metric network's working resolution: ``density`` holds the evidence channels (C, h, w)
-    (``models.metric.working_maps``), ``rooms_px`` the ground-truth rooms in its pixels."""
+    (``models.segmenter.working_channels``), ``rooms_px`` the ground-truth rooms in its pixels."""
 
     density: np.ndarray
     rooms_px: list[np.ndarray]
@@ -70,7 +71,7 @@ class EvidenceScene:
 def evidence_scene(scene: Scene, metres_per_pixel: float = WORK_MPP) -> EvidenceScene:
     """``scene`` as the pipeline loads it and computes its evidence, at ``metres_per_pixel``."""
     view = pipeline_view(scene)
-    maps = working_maps(scene_evidence(view), metres_per_pixel)
+    maps = working_channels(scene_evidence(view), metres_per_pixel)
     h, w = view.density.shape
     su, sv = maps.shape[2] / w, maps.shape[1] / h
     rooms = [np.stack([(r[:, 0] + 0.5) * su - 0.5, (r[:, 1] + 0.5) * sv - 0.5], axis=1) for r in view.rooms_px]
