@@ -82,8 +82,8 @@ class ClassicalMetric:
         virtual = ev.virtual if ev.virtual is not None else np.zeros_like(real)
         self._real_np = real.astype(np.uint8)
         self._virtual_np = (virtual & ~real).astype(np.uint8)
-        self._blocked_np = self._real_np | self._virtual_np
-        self._blocked = torch.as_tensor(self._blocked_np, dtype=torch.float32, device=self.device)
+        blocked = self._real_np | self._virtual_np
+        self._blocked = torch.as_tensor(blocked, dtype=torch.float32, device=self.device)
 
     def crops(self, window: Window) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         u0, v0, u1, v1 = window
