@@ -36,6 +36,7 @@ class EvidenceConfig:
     min_wall_run_m: float = 0.6
     corner_m: float = 0.1  # a wall run ending this close to a crossing wall is a corner, not an opening
     jamb_m: float = 0.5  # ... unless the other side is a stub sticking out of a wall by up to this; 0: off
+    jamb_min_m: float = 0.1  # ... and by more than this (bumps on a wall's face are no jambs)
     wall_min_extent_m: float = 0.2
     upper_reach_m: float = 0.1
     upper_min_coverage: float = 0.5
@@ -165,7 +166,12 @@ def join_dotted_walls(wall: np.ndarray, gap_px: float, min_run_px: float, theta:
 
 
 def _row_bridges(
-    wall: np.ndarray, max_gap_px: float, min_run_px: float, corner_px: float, jamb_px: float = 0.0
+    wall: np.ndarray,
+    max_gap_px: float,
+    min_run_px: float,
+    corner_px: float,
+    jamb_px: float = 0.0,
+    jamb_min_px: float = 0.0,
 ) -> np.ndarray:
     """Row gaps of at most ``max_gap_px`` between two wall pixels of which at least one is the free
     end of a wall along the row: part of a row run of ``min_run_px``, not of a column run (at a
@@ -173,7 +179,8 @@ def _row_bridges(
     other side may be the end of a crossing wall that stops up to ``corner_px`` short of the row
     (a wall drawn one pixel shorter than its neighbour). A row run that ends at a T-junction is
     bridged too where the other side is a jamb: a stub sticking out of a crossing wall by up to
-    ``jamb_px`` along the row, the wall's line going on beyond the opening: (H, W) bool."""
+    ``jamb_px`` along the row and by more than ``jamb_min_px`` (a bump on the crossing wall's face is
+    no jamb), the wall's line going on beyond the opening: (H, W) bool."""
     run = max(3, int(round(min_run_px))) | 1  # odd kernels: an even one shifts the opening by a pixel
     corner = max(1, int(round(corner_px)))
     src = wall.astype(np.uint8)
@@ -197,6 +204,10 @@ def _row_bridges(
         # (a staircase of pixels in this frame) are no jambs.
         straight = cv2.morphologyEx(src, cv2.MORPH_OPEN, np.ones((2 * run + 1, 1), np.uint8))
         jamb = wall & ~along & ~(across > 0) & (cv2.dilate(straight, np.ones((1, reach_jamb), np.uint8)) > 0)
+        # A bump on the crossing wall's face (up to ``jamb_min_px``) is no jamb: bridges to bumps split
+        # rooms at random.
+        stub = ~(cv2.dilate(straight, np.ones((1, 2 * int(round(jamb_min_px)) + 1), np.uint8)) > 0)
+        jamb &= stub
         ends |= (along[rows, lo] & jamb[rows, hi]) | (jamb[rows, lo] & along[rows, hi])
     return inside & (right - left - 1 <= max_gap_px) & ends
 
@@ -208,11 +219,13 @@ def bridge_openings(
     corner_px: float = 2.0,
     theta: float | None = None,
     jamb_px: float = 0.0,
+    jamb_min_px: float = 0.0,
 ) -> np.ndarray:
     """Virtual walls: gaps of up to ``max_gap_px`` in a wall line (a wall run of at least ``min_run_px``
     on one side, a wall on the other), along the two dominant wall directions; bridging pixels only.
     A run ending within ``corner_px`` of a crossing wall is a corner or a T-junction, not an opening,
-    unless the other side is a jamb sticking out of a crossing wall by up to ``jamb_px`` (``_row_bridges``).
+    unless the other side is a jamb sticking out of a crossing wall by more than ``jamb_min_px`` and up
+    to ``jamb_px`` (``_row_bridges``).
     Two parallel walls (a corridor) are never bridged: neither runs across the gap between them.
     ``theta``: the dominant direction (default: ``dominant_angle(wall)``)."""
     if not wall.any():
@@ -226,7 +239,7 @@ def bridge_openings(
         forward = cv2.getRotationMatrix2D((w / 2, h / 2), np.degrees(angle), 1.0)
         forward[:, 2] += (size - w) / 2, (size - h) / 2
         turned = cv2.warpAffine(wall.astype(np.uint8), forward, (size, size), flags=cv2.INTER_NEAREST) > 0
-        rows = _row_bridges(turned, max_gap_px, min_run_px, corner_px, jamb_px).astype(np.uint8)
+        rows = _row_bridges(turned, max_gap_px, min_run_px, corner_px, jamb_px, jamb_min_px).astype(np.uint8)
         back = cv2.warpAffine(rows, forward, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderValue=0)
         bridged |= back > 0
     return bridged & ~wall
@@ -371,6 +384,7 @@ def compute_evidence(
             config.corner_m / mpp,
             direction,
             config.jamb_m / mpp,
+            config.jamb_min_m / mpp,
         )
         & interior
         if config.max_opening_m > 0

@@ -95,6 +95,12 @@ def test_t_junction_without_a_jamb_opposite_is_not_bridged() -> None:
     assert not no_jamb_rule[104:164, 95:105].any()
 
 
+def test_a_bump_on_the_far_wall_is_no_jamb() -> None:
+    kwargs = dict(max_gap_px=80, min_run_px=20, corner_px=2, theta=0.0, jamb_px=15, jamb_min_px=3)
+    assert not bridge_openings(_open_side_wall(2), **kwargs)[104:172, 95:105].any()  # a 2 px bump
+    assert bridge_openings(_open_side_wall(10), **kwargs)[108:162, 98:102].all()  # a 10 px stub
+
+
 def test_dotted_walls_are_joined_along_the_walls_only() -> None:
     wall = np.zeros((100, 200), bool)
     wall[50, 10:190:4] = True  # a wall sampled every 4 px (3 px gaps)
