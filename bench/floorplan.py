@@ -10,7 +10,9 @@ skipped with a message when absent. Maps are given to the pipeline at their 0.05
 Methods (``--methods``, comma separated): ``classical`` (watershed + one DP polygon per segment),
 ``dp`` (the paper's Douglas-Peucker baseline: all proposals, no search), ``mcts`` (MCTS without
 refinement), ``full`` (MCTS with refinement), and ``oracle`` (returns the ground truth: a check of
-the harness itself, scores ~100). Scores use ``services.eval`` in the truth's 256 x 256 frame.
+the harness itself, scores ~100). A pipeline method takes ``+seg``, ``+metric`` or ``+learned`` to run
+with the learned room segmenter, the metric network or both (``full+learned``), side by side with the
+classical stand-ins. Scores use ``services.eval`` in the truth's 256 x 256 frame.
 
 Time: wall-clock seconds per scene (median, p90). Memory: peak growth of the resident set size
 during one scene (max over scenes; NumPy, PyTorch and Python allocations alike).
@@ -59,20 +61,32 @@ PAPER_NOTE = (
 
 
 # -- methods ------------------------------------------------------------------------------------
+LEARNED_VARIANTS = {
+    "seg": ("learned", "classical"),
+    "metric": ("classical", "network"),
+    "learned": ("learned", "network"),
+}
+
+
 def pipeline_method(name: str, iterations: int, seed: int, **extra: Any) -> Method:
     """A method of ``services.floorplan.pipeline`` (imported lazily) as ``scene_path -> FloorPlan``;
-    ``extra``: further FloorplanOptions (e.g. ``resolution_m`` of an image input)."""
+    ``name``: a base method, optionally ``+seg``, ``+metric`` or ``+learned`` (the learned room segmenter,
+    metric network or both, ``models.parts``); ``extra``: further FloorplanOptions (e.g. ``resolution_m``)."""
+    base, _, variant = name.partition("+")
     settings = {
         "classical": {"method": "classical", "search": False, "refine": False},
         "dp": {"method": "dp", "search": False, "refine": False},
         "mcts": {"method": "mcts", "search": True, "refine": False},
         "full": {"method": "full", "search": True, "refine": True},
-    }[name]
+    }[base]
+    segmenter, metric = LEARNED_VARIANTS[variant] if variant else ("classical", "classical")
 
     def run(scene: Path) -> FloorPlan:
+        from models.parts import learned_parts
         from services.floorplan.pipeline import FloorplanOptions, run_floorplan
 
-        options = FloorplanOptions(iterations=iterations, seed=seed, **settings, **extra)
+        parts = learned_parts(segmenter, metric)
+        options = FloorplanOptions(iterations=iterations, seed=seed, **settings, **extra, **parts)
         return run_floorplan(scene, options).plan
 
     return run
@@ -93,10 +107,13 @@ def build_methods(names: list[str], iterations: int, seed: int, **extra: Any) ->
     for name in names:
         if name == "oracle":
             table[name] = oracle
-        elif name in DEFAULT_METHODS:
+        elif name.partition("+")[0] in DEFAULT_METHODS and name.partition("+")[2] in ("", *LEARNED_VARIANTS):
             table[name] = pipeline_method(name, iterations, seed, **extra)
         else:
-            raise InputError(f"unknown method {name!r}; choose from {', '.join((*DEFAULT_METHODS, 'oracle'))}")
+            raise InputError(
+                f"unknown method {name!r}; choose from {', '.join((*DEFAULT_METHODS, 'oracle'))}, "
+                f"optionally with +{', +'.join(LEARNED_VARIANTS)} (learned parts)"
+            )
     return table
 
 

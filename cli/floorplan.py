@@ -30,6 +30,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--method", choices=("full", "mcts", "dp", "classical"), default="full")
+    parser.add_argument(
+        "--segmenter", choices=("classical", "learned"), default="classical", help="room segments (models/cards)"
+    )
+    parser.add_argument(
+        "--metric", choices=("classical", "network"), default="classical", help="the metric f of the objective"
+    )
     parser.add_argument("--up-axis", choices=("x", "y", "z", "-x", "-y", "-z"), default=None)
     parser.add_argument("--units", choices=("m", "cm", "mm", "ft", "in"), default="m", help="point cloud units")
     parser.add_argument("--resolution", type=float, default=None, help="metres per pixel of the density map")
@@ -81,6 +87,7 @@ def preview_paths(path: Path, levels: int) -> list[Path]:
 def run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from models.parts import learned_parts
     from services.floorplan.pipeline import FloorplanOptions, render_preview, run_floorplan
     from services.io.geojson import write_plan
     from services.settings import get_settings
@@ -96,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
         resolution_m=args.resolution,
         map_yaml=args.map_yaml,
         input_kind=args.kind,
+        **learned_parts(args.segmenter, args.metric),
     )
     if args.quiet:
         result = run_floorplan(args.scan, options)
