@@ -43,6 +43,7 @@ class EvidenceConfig:
     wall_closing_m: float = 0.08
     dotted_gap_m: float = 0.25  # join collinear wall pieces this close along the dominant directions; 0: off
     max_footprint_hole_m2: float = 12.0
+    enclose_openings: bool = True  # unscanned floor enclosed by walls and bridged openings is floor
 
 
 @dataclass
@@ -256,8 +257,10 @@ def wall_threshold(density: np.ndarray) -> float:
 
 def enclosed_by(wall: np.ndarray, closing_px: float) -> np.ndarray:
     """Pixels enclosed by the walls once gaps (doors, windows) up to ``2 * closing_px`` are closed."""
-    closed = cv2.morphologyEx(wall.astype(np.uint8), cv2.MORPH_CLOSE, _disk(closing_px)) > 0
-    return ndimage.binary_fill_holes(closed)
+    pad = int(np.ceil(closing_px)) + 1  # cv2's erosion treats the border as wall: keep walls off it
+    padded = np.pad(wall.astype(np.uint8), pad)
+    closed = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, _disk(closing_px)) > 0
+    return ndimage.binary_fill_holes(closed)[pad:-pad, pad:-pad]
 
 
 def scanned_footprint(image: np.ndarray, mpp: float, config: EvidenceConfig) -> np.ndarray:
@@ -374,9 +377,7 @@ def compute_evidence(
         free &= ~joined
         wall = joined
         structural = long_walls(wall, config.structural_wall_m / mpp)
-    free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_OPEN, _disk(0.5)).astype(bool)
-    interior = fill_small_holes(free, filled_px) & ~structural
-    virtual = (
+    bridges = (
         bridge_openings(
             structural,
             config.max_opening_m / mpp,
@@ -386,10 +387,16 @@ def compute_evidence(
             config.jamb_m / mpp,
             config.jamb_min_m / mpp,
         )
-        & interior
         if config.max_opening_m > 0
         else None
     )
+    if bridges is not None and config.enclose_openings and known_free is None:
+        # Unscanned floor in a room whose walls and door bridges enclose it is the room's floor.
+        footprint = footprint | enclosed_by(wall | bridges, config.enclosure_closing_m / mpp)
+        free = footprint & ~wall
+    free = cv2.morphologyEx(free.astype(np.uint8), cv2.MORPH_OPEN, _disk(0.5)).astype(bool)
+    interior = fill_small_holes(free, filled_px) & ~structural
+    virtual = None if bridges is None else bridges & interior
     wall_soft = np.maximum(density, wall.astype(np.float64))
     if virtual is not None:
         wall_soft = np.maximum(wall_soft, config.virtual_wall * virtual)

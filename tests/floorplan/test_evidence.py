@@ -7,12 +7,15 @@ import numpy as np
 import pytest
 
 from services.floorplan.evidence import (
+    EvidenceConfig,
     bridge_openings,
     compute_evidence,
     dominant_angle,
+    enclosed_by,
     join_dotted_walls,
     upper_band,
 )
+from tests.floorplan.synthetic import draw_map, rect
 
 
 def _walls(angle_deg: float) -> np.ndarray:
@@ -157,3 +160,24 @@ def test_dominant_direction_ignores_slanted_walls(angle: float) -> None:
     wall = cv2.warpAffine(img, rotation, (400, 400), flags=cv2.INTER_LINEAR) > 0
     estimate = np.degrees(dominant_angle(wall))
     assert abs((estimate - (-angle) % 90.0 + 45.0) % 90.0 - 45.0) < 0.5
+
+
+def test_enclosed_by_keeps_walls_near_the_image_border_apart_from_it() -> None:
+    wall = np.zeros((60, 80), bool)
+    wall[3, 3:77] = wall[56, 3:77] = wall[3:57, 3] = wall[3:57, 76] = True  # a room 3 px from the border
+    wall[30, 3:30] = True
+    enclosed = enclosed_by(wall, closing_px=10)
+    assert enclosed[10:50, 10:70].all()
+    assert not enclosed[0, :].any() and not enclosed[:, 0].any()  # the outside stays outside
+
+
+def test_unscanned_floor_enclosed_by_walls_and_a_wide_door_is_interior() -> None:
+    """A 1.5 m door (wider than the enclosure's closing) between two rooms; a 1.4 m square of the left
+    room's floor against its walls has no points."""
+    image = draw_map((80, 160), [rect(10, 10, 90, 70), rect(90, 10, 150, 70)], doors=[((90, 25), (90, 55))])
+    image[12:40, 12:40] = 0.0
+    with_doors = compute_evidence(image, 0.05)
+    without = compute_evidence(image, 0.05, config=EvidenceConfig(enclose_openings=False))
+    assert with_doors.interior[15:38, 15:38].all()
+    assert not without.interior[20:33, 20:33].any()
+    assert not with_doors.interior[:, :8].any() and not with_doors.interior[:8].any()  # nothing outside
