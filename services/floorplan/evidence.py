@@ -51,11 +51,12 @@ class Evidence:
     """Per-pixel evidence, all (H, W).
 
     ``density``: the map scaled so that a typical wall is 1 (clipped to [0, 1]);
-    ``wall``: boolean wall pixels; ``free``: boolean free floor (scanned, not wall);
+    ``wall``: boolean wall pixels; ``free``: boolean free floor (footprint, not wall);
     ``interior``: ``free`` with small holes (furniture, clutter) filled, the area rooms should cover;
-    ``footprint``: the scanned area; ``wall_soft``: blurred wall evidence in [0, 1] used to score
-    room boundaries; ``virtual``: bridges across wall openings (doors, wide openings) between
-    collinear wall pieces, the room separations a person draws where there is no wall;
+    ``footprint``: the scanned area and the floor its walls and bridged openings enclose;
+    ``wall_soft``: blurred wall evidence in [0, 1] used to score room boundaries; ``virtual``: bridges
+    across wall openings (doors, wide openings) between collinear wall pieces, the room separations a
+    person draws where there is no wall;
     ``direction``: the long walls' dominant direction modulo 90 degrees (radians, ``dominant_angle``).
     """
 
