@@ -28,8 +28,10 @@ and the search stops early when the root is exhausted (no crash, no dead end).
 
 Neighbourhood phase (not in the paper): in the last ``neighbourhood_fraction`` of the budget an
 iteration follows a prescribed path instead of UCB: the incumbent with one level changed (another
-proposal or the empty move), then the same around the next-best solutions found (up to
-``neighbourhood_centres``); once all are scored it falls back to plain iterations. These paths go
+proposal or the empty move; a proposal that conflicts with other choices replaces them, and the
+levels they blocked take their first proposal that fits: one room for two, or two for one), then
+the same around the next-best solutions found (up to ``neighbourhood_centres``); once all are
+scored it falls back to plain iterations. These paths go
 through the same tree, cache, refinement and back-up. On the seeded toy games this lifts the
 optimum-found rate at N = 500 from 0.58 to 0.95 (``bench/engine.py``).
 
@@ -82,7 +84,9 @@ class SearchConfig:
     ``rollout_policy``: "random" (the paper) or "mast" (see the module docstring), with
     ``mast_epsilon`` the share of uniform moves; ``neighbourhood_fraction`` of the budget (by
     iterations or seconds) at the end runs the neighbourhood phase around up to
-    ``neighbourhood_centres`` best solutions (0 disables it).
+    ``neighbourhood_centres`` best solutions (0 disables it); ``swap_neighbours``: a level's proposal
+    that conflicts with the centre's other choices is tried too, the conflicting ones dropped and the
+    levels they blocked refilled (a merge or a split in one step).
     """
 
     iterations: int = 500
@@ -100,6 +104,7 @@ class SearchConfig:
     mast_epsilon: float = 0.3
     neighbourhood_fraction: float = 0.6
     neighbourhood_centres: int = 50
+    swap_neighbours: bool = False
     seed: int = 0
     return_on_cancel: bool = False
 
@@ -380,6 +385,7 @@ class _Search:
     def _enumerate_neighbours(self, selected: frozenset[int]) -> Iterator[frozenset[int]]:
         game = self.game
         chosen = {game.by_id[i].level: i for i in selected}
+        swaps: list[tuple[frozenset[int], int]] = []
         for level in game.levels:
             current = chosen.get(level)
             rest = selected - {current} if current is not None else selected
@@ -390,6 +396,25 @@ class _Search:
                 ids = rest if option is None else rest | {option}
                 if game.compatible(sorted(ids)):
                     yield ids
+                elif option is not None and self.config.swap_neighbours:
+                    swaps.append((rest, option))
+        for rest, option in swaps:  # after the plain neighbours
+            yield self._swap(rest, option)
+
+    def _swap(self, rest: frozenset[int], option: int) -> frozenset[int]:
+        """``rest`` with ``option`` in, the proposals it conflicts with out, and each level those blocked
+        (now empty) refilled with its first proposal that fits: a merge of rooms, or a split of one."""
+        game = self.game
+        dropped = {i for i in rest if not game.compatible([i, option])}
+        ids = set(rest - dropped) | {option}
+        taken = {game.by_id[i].level for i in ids}
+        for q in game.proposals:
+            if q.level in taken or not any(not game.compatible([q.id, d]) for d in dropped):
+                continue
+            if game.compatible(sorted(ids | {q.id})):
+                ids.add(q.id)
+                taken.add(q.level)
+        return frozenset(ids)
 
     def _move_key(self, parent: _Node, child: _Node) -> tuple[int, int]:
         """MAST key of the move parent -> child: (level, bit of the chosen proposal or 0 = empty)."""

@@ -91,7 +91,9 @@ class FloorplanOptions:
     at least ``MIN_SEARCH_SHARE``; storeys share it; see the module doc); ``grouping``:
     ``"overlap"`` (independent sub-games) or ``"joint"`` (one tree, as the paper); ``refine_steps``:
     Adam steps per leaf visit, ``learning_rate`` in pixels, ``final_refine_steps`` on the read-out
-    solution, ``fit_steps`` on each proposal alone before the search (warm start); ``up_axis``: the
+    solution, ``fit_steps`` on each proposal alone before the search (warm start);
+    ``swap_neighbours``: the search's neighbourhood phase also tries merges and splits of rooms
+    (``SearchConfig.swap_neighbours``); ``up_axis``: the
     point cloud's up axis (default: detected, else z); ``units``: the point cloud's length unit;
     ``map_yaml``: a ROS map.yaml for an image input; ``input_kind``: force "pointcloud", "density"
     or "occupancy"; ``segmenter``/``metric``: learned replacements of the classical ones;
@@ -119,6 +121,7 @@ class FloorplanOptions:
     final_refine_steps: int = 10
     fit_steps: int = 5
     min_group_iterations: int = 8
+    swap_neighbours: bool = True
     regularise_deg: float = 8.0
     threads: int = 1
     segmenter: Segmenter | None = None
@@ -596,6 +599,7 @@ def _select(evidence, segments, proposals, options, stats, report, cancelled, de
                 refine_steps=options.refine_steps if refine else 0,
                 learning_rate=options.learning_rate,
                 final_refine_steps=options.final_refine_steps if refine else 0,
+                swap_neighbours=options.swap_neighbours,
                 seed=options.seed + g,
             )
             base = done
@@ -648,6 +652,7 @@ def _metadata(options: FloorplanOptions, transform: PixelTransform, score: float
         "learning_rate": options.learning_rate,
         "final_refine_steps": options.final_refine_steps,
         "fit_steps": options.fit_steps,
+        "swap_neighbours": options.swap_neighbours,
         "regularise_deg": options.regularise_deg,
         "metric": type(options.metric).__name__ if options.metric else "ClassicalMetric",
         "segmenter": type(options.segmenter).__name__ if options.segmenter else "ClassicalSegmenter",

@@ -295,3 +295,20 @@ def test_game_rejects_bad_proposals() -> None:
         Game([Proposal(id=1, level=0), Proposal(id=1, level=1)])
     game = Game([Proposal(id=1, level=0, incompatible=frozenset({7, 2})), Proposal(id=2, level=1)])
     assert not game.compatible([2, 1]) and game.compatible([1])
+
+
+def test_neighbourhood_swaps_one_room_for_two_and_two_for_one() -> None:
+    """A merged room (level 0) conflicts with its two parts (levels 1 and 2): from the merged room the
+    neighbourhood reaches both parts in one step, and from the parts the merged room."""
+    from services.engine.mcts import _Search
+
+    merged = Proposal(id=1, level=0, incompatible=frozenset({2, 3}))
+    left, right = Proposal(id=2, level=1), Proposal(id=3, level=2)
+    other = Proposal(id=4, level=3)
+    game = Game([merged, left, right, other])
+    objective = ToyObjective(torch.zeros(4).numpy(), torch.zeros(4, 4).numpy())
+    search = _Search(game, objective, SearchConfig(swap_neighbours=True))
+    assert frozenset({2, 3, 4}) in set(search._enumerate_neighbours(frozenset({1, 4})))
+    assert frozenset({1, 4}) in set(search._enumerate_neighbours(frozenset({2, 3, 4})))
+    plain = _Search(game, objective, SearchConfig())
+    assert frozenset({2, 3, 4}) not in set(plain._enumerate_neighbours(frozenset({1, 4})))
