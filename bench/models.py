@@ -72,6 +72,15 @@ def bench_metric(scenes: list[Scene]) -> dict:
 
     scores["ms_forward_256"] = time_ms(forward)
     scores["ms_forward_backward_256"] = time_ms(backward)
+    if hasattr(network, "encode"):  # the pipeline's call (EvidenceMetric): evidence features cached per window
+        with torch.no_grad():
+            features = network.encode(density)
+
+        def cached_backward() -> None:
+            f = index.clone().requires_grad_(True)
+            network.parts(features, f)[0].sum().backward()
+
+        scores["ms_cached_forward_backward_256"] = time_ms(cached_backward)
     return scores
 
 
@@ -237,6 +246,8 @@ def print_results(args: argparse.Namespace, results: dict) -> None:
         print(
             f"  ms/call 256x256: forward {m['ms_forward_256']:.2f}, forward+backward {m['ms_forward_backward_256']:.2f}"
         )
+        if "ms_cached_forward_backward_256" in m:
+            print(f"  forward+backward on cached evidence features: {m['ms_cached_forward_backward_256']:.2f} ms")
     if any(key.startswith("segmenter_") for key in results):
         print(
             f"{'segmenter data':32s} {'method':10s} {'recall':>7s} {'prec.':>7s} {'rooms':>6s} {'segs':>6s} "

@@ -4,19 +4,27 @@ f takes the density map I and the index image F(P) = sum_i i R(P_i) (Eq. F) and 
 in [0, 1], trained to predict the IoU of the plan against the ground truth (see ``models.data``).
 
 Encoding of F (documented deviation from feeding raw F): the raw values of F depend on the room
-count and on the (shuffled) order of the rooms, so the network sees three normalised channels
-computed differentiably from F:
+count and on the (shuffled) order of the rooms, so the networks see normalised channels computed
+differentiably from F (the "rooms" network uses occupancy and edges, and F's per-room masks):
 
 - occupancy ``clamp(F, 0, 1)``: inside some room;
 - scaled index ``F / max(1, max F)`` (the normaliser is detached): which pixels share a room;
 - edges ``tanh(|dF/du| + |dF/dv|)`` (forward differences): room outlines and walls between rooms.
 
-The network is fully convolutional with global average and max pooling, so it runs on any map size,
-and it is differentiable w.r.t. F (refinement back-propagates through it).
+Two architectures (``arch`` in the checkpoint's config; older checkpoints without it are "global"):
+
+- "rooms" (``RoomMetricNetwork``, the shipped weights): built like the target (sum of matched room IoUs /
+  max(#gt, #rooms)): rooms decoded differentiably from F (``room_masks``: relu(1 - |F - i|)), per room a
+  predicted matched IoU from features pooled inside and around it, divided by the room count plus a
+  predicted count of unmatched ground-truth rooms. Needs the evidence channels;
+- "global" (``MetricNetwork``): a CNN on the map channels and three normalised channels of F (above),
+  global average and max pooling, MLP.
+
+Both run on any map size and are differentiable w.r.t. F (refinement back-propagates through them).
 
 Map channels (``evidence_channels`` of the checkpoint):
 
-- 4 (the shipped weights' kind when ``metres_per_pixel`` is set): the pipeline's ``Evidence`` as the
+- 4 (the shipped weights' kind, with ``metres_per_pixel`` set): the pipeline's ``Evidence`` as the
   room segmenter reads it (``models.segmenter.evidence_channels``: density scaled so walls = 1, wall,
   interior, virtual walls) at the working resolution ``metres_per_pixel`` (0.08 m/px). ``EvidenceMetric``
   holds a map's evidence and plays the pipeline's ``SceneMetric``: it crops the evidence at the window,
@@ -34,7 +42,7 @@ import torch.nn.functional as nnf
 from torch import nn
 
 from models.loading import load_network
-from services.errors import InputError
+from services.errors import InputError, ModelError
 
 WEIGHTS = Path(__file__).resolve().parent / "weights" / "metric.pt"
 PLAN_CHANNELS = 3
@@ -75,6 +83,8 @@ class MetricNetwork(nn.Module):
     ``maps``: the density map (C = 1) or the evidence channels (C = ``evidence_channels``, see module doc).
     """
 
+    arch = "global"
+
     def __init__(self, width: int = 16, evidence_channels: int = 1, metres_per_pixel: float | None = None) -> None:
         super().__init__()
         self.width = width
@@ -108,6 +118,149 @@ class MetricNetwork(nn.Module):
         x = self.features(x)
         pooled = torch.cat([x.mean(dim=(2, 3)), x.amax(dim=(2, 3))], dim=1)
         return torch.sigmoid(self.head(pooled)).squeeze(1)
+
+
+ROOM_STRIDE = 4  # the room stream's feature resolution: 1/4 of the working resolution
+MIN_ROOM_AREA = 1.0  # px at the working resolution: smaller index masks are no room (boundary blends of F)
+
+
+def room_masks(index_image: torch.Tensor, min_area: float = MIN_ROOM_AREA) -> tuple[torch.Tensor, torch.Tensor]:
+    """Soft per-room masks (R, H, W) decoded from one F (H, W): m_i = relu(1 - |F - i|), i = 1..round(max F),
+    kept when their area exceeds ``min_area``, and their indices i (R,); differentiable w.r.t. F (R is not)."""
+    top = int(round(float(index_image.detach().max()))) if index_image.numel() else 0
+    if top < 1:
+        return index_image.new_zeros((0, *index_image.shape)), torch.zeros(0, dtype=torch.long)
+    labels = torch.arange(1, top + 1, device=index_image.device, dtype=index_image.dtype).view(-1, 1, 1)
+    masks = torch.relu(1.0 - (index_image[None] - labels).abs())
+    keep = masks.detach().flatten(1).sum(1) > min_area
+    return masks[keep], torch.nonzero(keep.cpu()).flatten() + 1
+
+
+def _conv(c_in: int, c_out: int, dilation: int = 1) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, 3, padding=dilation, dilation=dilation, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+    )
+
+
+class RoomMetricNetwork(nn.Module):
+    """f(I, F(P)) as the target is built: sum over rooms of a predicted matched IoU / max(#gt, #rooms).
+
+    - evidence encoder (maps only, 5 stride-2 blocks) with a feature pyramid summed at 1/4 resolution: E;
+    - plan stream at 1/4: E with F's occupancy and edges (``encode_plan``), three dilated convs: P;
+    - rooms decoded from F (``room_masks``); per room: P averaged and max-pooled inside the room, averaged on
+      a ring just outside it, P's scene average and the room's log area -> MLP -> q_i, the room's matched IoU,
+      and e_i, whether it is a room of the plan (F sums overlapping rooms: an overlap strip decodes as another
+      index, which is no room);
+    - a counting head on P (softplus density, summed over the map) predicts the ground-truth rooms the plan
+      leaves unmatched, u = max(0, #gt - R);
+    - f = sum_i q_i e_i / (sum_i e_i + u) in [0, 1], as the target sum of matched IoUs / max(#gt, R).
+      Symmetric in the rooms (invariant to the order of indices), any map size, differentiable w.r.t. F;
+      E does not depend on F (``EvidenceMetric`` caches it per window).
+    """
+
+    arch = "rooms"
+
+    def __init__(self, width: int = 16, evidence_channels: int = 4, metres_per_pixel: float | None = None) -> None:
+        super().__init__()
+        self.width = width
+        self.evidence_channels = evidence_channels
+        self.metres_per_pixel = metres_per_pixel
+        w, d = width, 2 * width
+        chans = [evidence_channels, w, 2 * w, 4 * w, 4 * w, 4 * w]
+        self.encoder = nn.ModuleList([_block(a, b) for a, b in zip(chans[:-1], chans[1:], strict=True)])
+        self.lateral = nn.ModuleList([nn.Conv2d(c, d, 1) for c in chans[2:]])
+        self.count = nn.Conv2d(d, 1, 1)
+        nn.init.constant_(self.count.bias, -8.0)
+        self.plan = nn.Sequential(_conv(d + 2, d), _conv(d, d, 2), _conv(d, d, 4))
+        self.room_head = nn.Sequential(
+            nn.Linear(4 * d + 1, 2 * d),
+            nn.ReLU(inplace=True),
+            nn.Linear(2 * d, d),
+            nn.ReLU(inplace=True),
+            nn.Linear(d, 2),
+        )
+
+    def scene_metric(self, evidence) -> EvidenceMetric:
+        """The pipeline's ``SceneMetric`` on the map's ``evidence``."""
+        return EvidenceMetric(self, evidence)
+
+    def _check(self, maps: torch.Tensor, index_image: torch.Tensor) -> None:
+        c = self.evidence_channels
+        if (
+            maps.dim() != 4
+            or index_image.dim() != 4
+            or maps.shape[1] != c
+            or index_image.shape[1] != 1
+            or maps.shape[0] != index_image.shape[0]
+            or maps.shape[2:] != index_image.shape[2:]
+        ):
+            raise InputError(
+                f"metric network wants maps (B, {c}, H, W) and an index image (B, 1, H, W), got "
+                f"{tuple(maps.shape)} and {tuple(index_image.shape)} (call through models.metric.EvidenceMetric)"
+            )
+
+    def encode(self, maps: torch.Tensor) -> torch.Tensor:
+        """Evidence features E (B, 2 width, ceil(H/4), ceil(W/4)) of maps."""
+        x = maps.clamp(0.0, 1.0)
+        levels = []
+        for i, block in enumerate(self.encoder):
+            x = block(x)
+            if i >= 1:
+                levels.append(x)
+        size = levels[0].shape[-2:]
+        features = self.lateral[0](levels[0])
+        for lateral, level in zip(self.lateral[1:], levels[1:], strict=True):
+            features = features + nnf.interpolate(lateral(level), size=size, mode="bilinear", align_corners=False)
+        return torch.relu(features)
+
+    def parts(
+        self,
+        features: torch.Tensor,
+        index_image: torch.Tensor,
+        sizes: list[tuple[int, int]] | None = None,
+    ) -> tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]], torch.Tensor]:
+        """(f (B,), per example the decoded rooms' indices i, predicted matched IoUs q_i and room probabilities
+        e_i (each (R_b,)), the predicted denominator sum e_i + u (B,)) on evidence features E (``encode``).
+
+        ``sizes``: each example's own (h, w) when the batch is zero-padded (its rooms and count are read there).
+        """
+        size = features.shape[-2:]
+        plan = encode_plan(index_image)
+        plan_small = nnf.adaptive_avg_pool2d(torch.cat([plan[:, :1], plan[:, 2:]], dim=1), size)
+        p = self.plan(torch.cat([features, plan_small], dim=1))
+        density = nnf.softplus(self.count(p))
+        scores, rooms, counts = [], [], []
+        for b in range(index_image.shape[0]):
+            h, w = sizes[b] if sizes is not None else index_image.shape[-2:]
+            hs, ws = -(-h // ROOM_STRIDE), -(-w // ROOM_STRIDE)
+            unmatched = density[b, 0, :hs, :ws].sum()
+            pb = p[b, :, :hs, :ws]
+            masks, labels = room_masks(index_image[b, 0, :h, :w])
+            if len(masks) == 0:
+                scores.append(index_image[b].sum() * 0.0)
+                rooms.append((labels, index_image.new_zeros(0), index_image.new_zeros(0)))
+                counts.append(unmatched)
+                continue
+            area = masks.flatten(1).sum(1)
+            small = nnf.adaptive_avg_pool2d(masks[:, None], (hs, ws))
+            ring = torch.relu(nnf.max_pool2d(small, 3, stride=1, padding=1) - small)
+            inside = (small * pb[None]).flatten(2).sum(2) / (small.flatten(2).sum(2) + 1e-3)
+            peak = (small * pb[None]).flatten(2).amax(2)
+            around = (ring * pb[None]).flatten(2).sum(2) / (ring.flatten(2).sum(2) + 1e-3)
+            scene = pb.mean(dim=(1, 2)).expand(len(masks), -1)
+            x = torch.cat([inside, peak, around, scene, torch.log1p(area)[:, None] / 8.0], dim=1)
+            q, e = torch.sigmoid(self.room_head(x)).unbind(1)
+            denominator = unmatched + e.sum()
+            scores.append((q * e).sum() / (denominator + 1e-3))
+            rooms.append((labels, q, e))
+            counts.append(denominator)
+        return torch.stack(scores), rooms, torch.stack(counts)
+
+    def forward(self, maps: torch.Tensor, index_image: torch.Tensor) -> torch.Tensor:
+        self._check(maps, index_image)
+        return self.parts(self.encode(maps), index_image)[0]
 
 
 def resample_index(index_image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -150,9 +303,21 @@ class EvidenceMetric:
             self._cache[window] = torch.from_numpy(np.ascontiguousarray(maps))[None].to(self.device)
         return self._cache[window]
 
+    def encoded(self, window: tuple[int, int, int, int]) -> torch.Tensor:
+        """A room network's evidence features of ``window`` (they do not depend on F; cached, no gradient)."""
+        key = ("encoded", *window)
+        if key not in self._cache:
+            maps = self.maps(window)
+            with torch.no_grad():
+                self._cache[key] = self.network.encode(maps)  # type: ignore[assignment]
+        return self._cache[key]  # type: ignore[return-value]
+
     def __call__(self, density: torch.Tensor, index_image: torch.Tensor, window: tuple[int, int, int, int]):
-        maps = self.maps(tuple(int(x) for x in window))
+        window = tuple(int(x) for x in window)
+        maps = self.maps(window)
         index = resample_index(index_image[None, None].to(maps.dtype), tuple(maps.shape[-2:]))
+        if isinstance(self.network, RoomMetricNetwork) and not self.network.training:
+            return self.network.parts(self.encoded(window), index)[0][0]
         return self.network(maps, index)[0]
 
 
@@ -161,5 +326,12 @@ def load_metric_network(device: torch.device | str | None = None, path: Path | N
     return load_network("metric", Path(path) if path is not None else WEIGHTS, _build_metric, device)  # type: ignore[return-value]
 
 
-def _build_metric(checkpoint: dict) -> MetricNetwork:
-    return MetricNetwork(**checkpoint.get("config", {}))
+def _build_metric(checkpoint: dict) -> MetricNetwork | RoomMetricNetwork:
+    config = dict(checkpoint.get("config", {}))
+    arch = config.pop("arch", "global")
+    if arch not in ARCHS:
+        raise ModelError(f"unknown metric network architecture {arch!r} (known: {', '.join(ARCHS)})")
+    return ARCHS[arch](**config)
+
+
+ARCHS: dict[str, type[nn.Module]] = {"global": MetricNetwork, "rooms": RoomMetricNetwork}

@@ -3,8 +3,10 @@
 Each step draws plans from training scenes (``models.data.sample_plan``: the paper's recipe, small
 perturbations and proposal-like plans), renders F(P) with the engine's soft rasteriser (the same
 image the pipeline feeds f at run time), and minimises the RMSE between f and the matched IoU with
-Adam (lr 1e-3, cosine decay). Validation on held-out scenes: RMSE, Spearman rank correlation, and
-how often the ground-truth plan scores above its perturbed versions.
+Adam (lr 1e-3, cosine decay); the "rooms" network (``models.metric.RoomMetricNetwork``) also learns each
+room's matched IoU, whether a decoded index is a room, and the denominator max(#gt, #rooms) (``room_loss``).
+Validation on held-out scenes: RMSE, Spearman rank correlation, and how often the ground-truth plan scores
+above its perturbed versions.
 
 ``inputs="evidence"`` (the default): each scene is taken as the pipeline loads it
 (``models.scenes.pipeline_view``), its ``Evidence`` (``scene_evidence``) resampled to the working resolution
@@ -22,10 +24,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as nnf
+from scipy.optimize import linear_sum_assignment
 from scipy.stats import spearmanr
 
 from models import data
-from models.metric import WEIGHTS, MetricNetwork
+from models.metric import ARCHS, WEIGHTS, MetricNetwork, RoomMetricNetwork
 from models.scenes import Scene, pipeline_view, scene_evidence
 from models.segmenter import CHANNELS, working_channels
 from services.errors import InputError
@@ -45,15 +49,18 @@ class MetricTrainConfig:
     val_preset: str = "s3d-like"
     train_scenes: int = 320
     val_scenes: int = 40
-    steps: int = 1800
+    steps: int = 1300
     batch_size: int = 8
     lr: float = 1e-3
-    width: int = 12
+    width: int = 16
     val_every: int = 200
     val_plans_per_scene: int = 6
     ranking_plans_per_scene: int = 12
     threads: int = 1
     inputs: str = "evidence"  # "evidence": the pipeline's evidence at metres_per_pixel; "density": sqrt(density)
+    arch: str = "rooms"  # "rooms": models.metric.RoomMetricNetwork; "global": MetricNetwork (global pooling)
+    room_weight: float = 1.0  # rooms arch: weight of the per-room RMSE (q_i against the matched IoU)
+    count_weight: float = 0.3  # rooms arch: weight of the log error of the predicted max(#gt, #rooms)
     metres_per_pixel: float = WORK_MPP
     out: Path = field(default_factory=lambda: WEIGHTS)
 
@@ -85,24 +92,40 @@ def scenes_for(network: MetricNetwork, scenes: Sequence[Scene]) -> list:
     return [evidence_scene(s, network.metres_per_pixel or WORK_MPP) for s in scenes]
 
 
-def render_index_image(plan: Sequence[np.ndarray], shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
-    """F(P) (H, W) float32 of a pixel plan with the engine's soft rasteriser, room indices shuffled."""
+def render_index_image(
+    plan: Sequence[np.ndarray], shape: tuple[int, int], rng: np.random.Generator
+) -> tuple[np.ndarray, list[int]]:
+    """F(P) (H, W) float32 of a pixel plan with the engine's soft rasteriser, room indices shuffled, and the
+    index of each room of ``plan`` with >= 3 vertices (in plan order; the others are not drawn)."""
     from services.engine.render import index_image, rasterize
 
     rooms = [[torch.as_tensor(room, dtype=torch.float32)] for room in plan if len(room) >= 3]
     if not rooms:
-        return np.zeros(shape, dtype=np.float32)
+        return np.zeros(shape, dtype=np.float32), []
     with torch.no_grad():
         masks = rasterize(rooms, shape[0], shape[1])
         order = (rng.permutation(len(rooms)) + 1).tolist()
-        return index_image(masks, order).numpy().astype(np.float32)
+        return index_image(masks, order).numpy().astype(np.float32), order
+
+
+def room_targets(gt_masks: np.ndarray, pred_masks: np.ndarray, order: Sequence[int]) -> np.ndarray:
+    """Matched IoU of each drawn room (as ``data.plan_score`` matches them; 0 when unmatched), by index - 1."""
+    ious = data.iou_matrix(gt_masks, pred_masks)
+    matched = np.zeros(len(pred_masks))
+    if ious.size:
+        rows, cols = linear_sum_assignment(-ious)
+        matched[cols] = ious[rows, cols]
+    by_index = np.zeros(len(order), dtype=np.float32)
+    by_index[np.asarray(order, dtype=int) - 1] = matched
+    return by_index
 
 
 def make_example(
     scene: Scene | EvidenceScene, rng: np.random.Generator, plan: data.Plan | None = None, augment: bool = True
 ):
-    """(maps, F(P) (H, W), target) for one plan of ``scene`` (a sampled one unless ``plan`` is given); maps:
-    the density (H, W) of a ``Scene``, the evidence channels (C, H, W) of an ``EvidenceScene``.
+    """(maps, F(P) (H, W), target, matched IoU of each room by index - 1, #gt rooms) for one plan of ``scene``
+    (a sampled one unless ``plan`` is given); maps: the density (H, W) of a ``Scene``, the evidence channels
+    (C, H, W) of an ``EvidenceScene``.
 
     The maps and both plans go through the same rotation / flip / shift (vertices transformed
     exactly, so F is rendered from polygons as at run time).
@@ -116,10 +139,12 @@ def make_example(
         if density.ndim == 2:  # the density map's percentile normalisation varies; evidence is scaled to walls
             density = data.random_gain(density, rng)
     shape = density.shape[-2:]
-    gt_masks = data.plan_masks(gt_plan, shape)
-    pred_masks = data.plan_masks(plan, shape)
-    target = data.plan_score(data.nonempty(gt_masks), data.nonempty(pred_masks))
-    return density.astype(np.float32), render_index_image(plan, shape, rng), target
+    drawn = [room for room in plan if len(room) >= 3]
+    gt_masks = data.nonempty(data.plan_masks(gt_plan, shape))
+    pred_masks = data.plan_masks(drawn, shape)
+    target = data.plan_score(gt_masks, data.nonempty(pred_masks))
+    index, order = render_index_image(drawn, shape, rng)
+    return density.astype(np.float32), index, target, room_targets(gt_masks, pred_masks, order), len(gt_masks)
 
 
 def _pad(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -128,7 +153,7 @@ def _pad(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return np.pad(image, pad) if (h, w) != tuple(shape) else image
 
 
-def _batch(examples: list[tuple[np.ndarray, np.ndarray, float]]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _batch(examples: list[tuple]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Stacked maps (B, C, H, W), F (B, 1, H, W) and targets; maps of different sizes are zero-padded
     at the bottom / right to the largest (no evidence, no room)."""
     shape = (max(e[1].shape[0] for e in examples), max(e[1].shape[1] for e in examples))
@@ -192,6 +217,39 @@ def evaluate(network: MetricNetwork, val: list, ranking: list) -> dict[str, floa
     }
 
 
+def _room_target(by_index: np.ndarray, labels: torch.Tensor) -> torch.Tensor:
+    """Targets of the decoded rooms ``labels``; an index above the room count (overlapping rooms sum in F) is no
+    room of the plan: target 0."""
+    padded = np.zeros(max(len(by_index), int(labels.max()) if len(labels) else 0), dtype=np.float32)
+    padded[: len(by_index)] = by_index
+    return torch.from_numpy(padded)[labels - 1]
+
+
+def room_loss(
+    network: RoomMetricNetwork,
+    density: torch.Tensor,
+    index: torch.Tensor,
+    target: torch.Tensor,
+    examples: list[tuple],
+    config: MetricTrainConfig,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(RMSE of f, training loss): RMSE of f + room_weight * (RMSE of the rooms' q_i against their matched IoUs
+    + binary cross-entropy of e_i, index i <= R) + count_weight * mean squared log error of the predicted
+    denominator against max(#gt, R)."""
+    sizes = [tuple(e[1].shape) for e in examples]
+    scores, rooms, counts = network.parts(network.encode(density), index, sizes)
+    rmse = torch.sqrt(torch.mean((scores - target) ** 2) + 1e-12)
+    q = torch.cat([r[1] for r in rooms])
+    q_target = torch.cat([_room_target(e[3], r[0]) for e, r in zip(examples, rooms, strict=True)])
+    room_rmse = torch.sqrt(torch.mean((q - q_target) ** 2) + 1e-12) if len(q) else q.sum()
+    is_room = torch.cat([(r[0] <= len(e[3])).float() for e, r in zip(examples, rooms, strict=True)])
+    exists = torch.cat([r[2] for r in rooms])
+    room_rmse = room_rmse + (nnf.binary_cross_entropy(exists, is_room) if len(exists) else exists.sum())
+    truth = torch.tensor([max(1, e[4], len(e[3])) for e in examples], dtype=counts.dtype)
+    count_loss = torch.mean((torch.log(counts.clamp(min=0.5)) - torch.log(truth)) ** 2)
+    return rmse, rmse + config.room_weight * room_rmse + config.count_weight * count_loss
+
+
 def train_metric(
     config: MetricTrainConfig,
     train: Sequence[Scene],
@@ -202,10 +260,12 @@ def train_metric(
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
+    if config.arch not in ARCHS or (config.arch == "rooms" and config.inputs != "evidence"):
+        raise InputError(f"metric arch must be one of {', '.join(ARCHS)} ('rooms' reads the evidence)")
     if config.inputs == "evidence":
         train = [s if isinstance(s, EvidenceScene) else evidence_scene(s, config.metres_per_pixel) for s in train]
         val = [s if isinstance(s, EvidenceScene) else evidence_scene(s, config.metres_per_pixel) for s in val]
-        network = MetricNetwork(config.width, EVIDENCE_CHANNELS, config.metres_per_pixel)
+        network = ARCHS[config.arch](config.width, EVIDENCE_CHANNELS, config.metres_per_pixel)
     elif config.inputs == "density":
         network = MetricNetwork(width=config.width)
     else:
@@ -221,12 +281,15 @@ def train_metric(
         network.train()
         examples = [make_example(train[int(rng.integers(len(train)))], rng) for _ in range(config.batch_size)]
         density, index, target = _batch(examples)
-        loss = torch.sqrt(torch.mean((network(density, index) - target) ** 2) + 1e-12)  # RMSE
+        if isinstance(network, RoomMetricNetwork):
+            rmse, loss = room_loss(network, density, index, target, examples, config)
+        else:
+            rmse = loss = torch.sqrt(torch.mean((network(density, index) - target) ** 2) + 1e-12)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
         schedule.step()
-        running.append(float(loss.detach()))
+        running.append(float(rmse.detach()))
         if step % config.val_every == 0 or step == config.steps:
             metrics = evaluate(network, val_examples, ranking)
             history["step"].append(step)
@@ -249,6 +312,7 @@ def save_metric(network: MetricNetwork, history: dict, path: Path) -> None:
     checkpoint = {
         "kind": "metric",
         "config": {
+            "arch": network.arch,
             "width": network.width,
             "evidence_channels": network.evidence_channels,
             "metres_per_pixel": network.metres_per_pixel,

@@ -8,7 +8,14 @@ import pytest
 import torch
 
 from models import data
-from models.metric import EvidenceMetric, MetricNetwork, encode_plan, load_metric_network
+from models.metric import (
+    EvidenceMetric,
+    MetricNetwork,
+    RoomMetricNetwork,
+    encode_plan,
+    load_metric_network,
+    room_masks,
+)
 from models.scenes import scene_evidence
 from models.train_metric import (
     MetricTrainConfig,
@@ -22,7 +29,7 @@ from services.errors import InputError, ModelError
 
 
 def _inputs(scene, seed=0):
-    density, index, _ = make_example(scene, np.random.default_rng(seed))
+    density, index, *_ = make_example(scene, np.random.default_rng(seed))
     return torch.from_numpy(density)[None, None], torch.from_numpy(index)[None, None]
 
 
@@ -42,6 +49,43 @@ def test_any_size_gives_one_iou_per_map(shape):
     index = torch.randint(0, 4, (3, 1, *shape)).float()
     out = network(density, index)
     assert out.shape == (3,) and bool(((out >= 0) & (out <= 1)).all())
+
+
+@pytest.mark.parametrize("shape", [(64, 64), (97, 131)])
+def test_room_network_gives_one_iou_per_map_of_any_size(shape):
+    network = RoomMetricNetwork(width=8).eval()
+    maps = torch.rand(2, 4, *shape)
+    index = torch.zeros(2, 1, *shape)
+    index[0, 0, 5:40, 5:30] = 1.0
+    index[0, 0, 5:40, 30:60] = 2.0
+    with torch.no_grad():
+        out = network(maps, index)
+    assert out.shape == (2,) and bool(((out >= 0) & (out <= 1)).all())
+    assert float(out[1]) == 0.0  # no room: IoU 0
+
+
+def test_room_masks_decode_each_room_of_the_index_image(scenes):
+    masks = scenes[0].masks
+    index = torch.from_numpy(data.index_image(masks, np.random.default_rng(3)))
+    decoded, labels = room_masks(index)
+    assert len(decoded) == len(labels) == len(masks)
+    order = np.random.default_rng(3).permutation(np.arange(1, len(masks) + 1))
+    for label, mask in zip(order, masks, strict=True):
+        row = int(np.nonzero(labels.numpy() == label)[0][0])
+        assert torch.equal(decoded[row] > 0.5, torch.from_numpy(mask))
+
+
+def test_room_network_ignores_the_room_order(scenes):
+    scene = evidence_scene(scenes[0], 0.08)
+    torch.manual_seed(0)
+    network = RoomMetricNetwork(width=8).eval()
+    masks = data.plan_masks(scene.rooms_px, scene.density.shape[1:])
+    maps = torch.from_numpy(scene.density)[None]
+    outs = [
+        network(maps, torch.from_numpy(data.index_image(masks, np.random.default_rng(seed)))[None, None])
+        for seed in (1, 2)
+    ]
+    assert torch.allclose(outs[0], outs[1], atol=1e-6)
 
 
 def test_bad_shapes_are_an_input_error():
@@ -120,9 +164,10 @@ def test_evidence_network_wants_its_channels():
     assert network(torch.rand(2, 4, 40, 33), torch.rand(2, 1, 40, 33)).shape == (2,)
 
 
-def test_evidence_metric_is_a_differentiable_scene_metric_on_windows(scenes):
+@pytest.mark.parametrize("arch", [MetricNetwork, RoomMetricNetwork])
+def test_evidence_metric_is_a_differentiable_scene_metric_on_windows(scenes, arch):
     torch.manual_seed(0)
-    network = MetricNetwork(width=8, evidence_channels=4, metres_per_pixel=0.08).eval()
+    network = arch(width=8, evidence_channels=4, metres_per_pixel=0.08).eval()
     scene = scenes[3]
     metric = EvidenceMetric(network, scene_evidence(scene))
     masks = torch.from_numpy(scene.masks.astype(np.float32))
@@ -143,6 +188,7 @@ def test_tiny_evidence_training_saves_a_loadable_evidence_network(tmp_path, scen
     network, history = train_metric(config, scenes[:3], scenes[3:])
     save_metric(network, history, tmp_path / "metric.pt")
     loaded = load_metric_network("cpu", path=tmp_path / "metric.pt")
+    assert isinstance(loaded, RoomMetricNetwork)
     assert (loaded.evidence_channels, loaded.metres_per_pixel) == (4, 0.08)
     assert np.isfinite(history["final"]["rmse"])
 
