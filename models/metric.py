@@ -77,6 +77,23 @@ def _block(c_in: int, c_out: int) -> nn.Sequential:
     )
 
 
+def check_inputs(maps: torch.Tensor, index_image: torch.Tensor, channels: int) -> None:
+    """InputError unless ``maps`` is (B, channels, H, W) and ``index_image`` (B, 1, H, W)."""
+    if (
+        maps.dim() != 4
+        or index_image.dim() != 4
+        or maps.shape[1] != channels
+        or index_image.shape[1] != 1
+        or maps.shape[0] != index_image.shape[0]
+        or maps.shape[2:] != index_image.shape[2:]
+    ):
+        hint = " (evidence weights: call through models.metric.EvidenceMetric)" if channels > 1 else ""
+        raise InputError(
+            f"metric network wants maps (B, {channels}, H, W) and an index image (B, 1, H, W), "
+            f"got {tuple(maps.shape)} and {tuple(index_image.shape)}{hint}"
+        )
+
+
 class MetricNetwork(nn.Module):
     """f(I, F(P)) -> predicted IoU in [0, 1]; forward(maps (B,C,H,W), index_image (B,1,H,W)) -> (B,).
 
@@ -100,19 +117,7 @@ class MetricNetwork(nn.Module):
 
     def forward(self, maps: torch.Tensor, index_image: torch.Tensor) -> torch.Tensor:
         c = self.evidence_channels
-        if (
-            maps.dim() != 4
-            or index_image.dim() != 4
-            or maps.shape[1] != c
-            or index_image.shape[1] != 1
-            or maps.shape[0] != index_image.shape[0]
-            or maps.shape[2:] != index_image.shape[2:]
-        ):
-            hint = " (evidence weights: call through models.metric.EvidenceMetric)" if c > 1 else ""
-            raise InputError(
-                f"metric network wants maps (B, {c}, H, W) and an index image (B, 1, H, W), "
-                f"got {tuple(maps.shape)} and {tuple(index_image.shape)}{hint}"
-            )
+        check_inputs(maps, index_image, c)
         maps = prepare_density(maps) if c == 1 else maps.clamp(0.0, 1.0)
         x = torch.cat([maps, encode_plan(index_image)], dim=1)
         x = self.features(x)
@@ -186,21 +191,6 @@ class RoomMetricNetwork(nn.Module):
         """The pipeline's ``SceneMetric`` on the map's ``evidence``."""
         return EvidenceMetric(self, evidence)
 
-    def _check(self, maps: torch.Tensor, index_image: torch.Tensor) -> None:
-        c = self.evidence_channels
-        if (
-            maps.dim() != 4
-            or index_image.dim() != 4
-            or maps.shape[1] != c
-            or index_image.shape[1] != 1
-            or maps.shape[0] != index_image.shape[0]
-            or maps.shape[2:] != index_image.shape[2:]
-        ):
-            raise InputError(
-                f"metric network wants maps (B, {c}, H, W) and an index image (B, 1, H, W), got "
-                f"{tuple(maps.shape)} and {tuple(index_image.shape)} (call through models.metric.EvidenceMetric)"
-            )
-
     def encode(self, maps: torch.Tensor) -> torch.Tensor:
         """Evidence features E (B, 2 width, ceil(H/4), ceil(W/4)) of maps."""
         x = maps.clamp(0.0, 1.0)
@@ -259,7 +249,7 @@ class RoomMetricNetwork(nn.Module):
         return torch.stack(scores), rooms, torch.stack(counts)
 
     def forward(self, maps: torch.Tensor, index_image: torch.Tensor) -> torch.Tensor:
-        self._check(maps, index_image)
+        check_inputs(maps, index_image, self.evidence_channels)
         return self.parts(self.encode(maps), index_image)[0]
 
 
