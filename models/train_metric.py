@@ -217,6 +217,11 @@ def evaluate(network: MetricNetwork, val: list, ranking: list) -> dict[str, floa
     }
 
 
+def _rmse(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Root mean squared error (differentiable at 0)."""
+    return torch.sqrt(torch.mean((pred - target) ** 2) + 1e-12)
+
+
 def _room_target(by_index: np.ndarray, labels: torch.Tensor) -> torch.Tensor:
     """Targets of the decoded rooms ``labels``; an index above the room count (overlapping rooms sum in F) is no
     room of the plan: target 0."""
@@ -238,16 +243,16 @@ def room_loss(
     denominator against max(#gt, R)."""
     sizes = [tuple(e[1].shape) for e in examples]
     scores, rooms, counts = network.parts(network.encode(density), index, sizes)
-    rmse = torch.sqrt(torch.mean((scores - target) ** 2) + 1e-12)
+    rmse = _rmse(scores, target)
     q = torch.cat([r[1] for r in rooms])
     q_target = torch.cat([_room_target(e[3], r[0]) for e, r in zip(examples, rooms, strict=True)])
-    room_rmse = torch.sqrt(torch.mean((q - q_target) ** 2) + 1e-12) if len(q) else q.sum()
+    room_term = _rmse(q, q_target) if len(q) else q.sum()
     is_room = torch.cat([(r[0] <= len(e[3])).float() for e, r in zip(examples, rooms, strict=True)])
     exists = torch.cat([r[2] for r in rooms])
-    room_rmse = room_rmse + (nnf.binary_cross_entropy(exists, is_room) if len(exists) else exists.sum())
+    room_term = room_term + (nnf.binary_cross_entropy(exists, is_room) if len(exists) else exists.sum())
     truth = torch.tensor([max(1, e[4], len(e[3])) for e in examples], dtype=counts.dtype)
     count_loss = torch.mean((torch.log(counts.clamp(min=0.5)) - torch.log(truth)) ** 2)
-    return rmse, rmse + config.room_weight * room_rmse + config.count_weight * count_loss
+    return rmse, rmse + config.room_weight * room_term + config.count_weight * count_loss
 
 
 def train_metric(
@@ -284,7 +289,7 @@ def train_metric(
         if isinstance(network, RoomMetricNetwork):
             rmse, loss = room_loss(network, density, index, target, examples, config)
         else:
-            rmse = loss = torch.sqrt(torch.mean((network(density, index) - target) ** 2) + 1e-12)
+            rmse = loss = _rmse(network(density, index), target)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
