@@ -15,6 +15,7 @@ import numpy as np
 from scipy import ndimage
 from skimage.filters import threshold_otsu
 from skimage.measure import regionprops
+from skimage.morphology import skeletonize
 
 from services.floorplan.transform import PixelTransform
 
@@ -37,6 +38,7 @@ class EvidenceConfig:
     corner_m: float = 0.1  # a wall run ending this close to a crossing wall is a corner, not an opening
     jamb_m: float = 0.5  # ... unless the other side is a stub sticking out of a wall by up to this; 0: off
     jamb_min_m: float = 0.1  # ... and by more than this (bumps on a wall's face are no jambs)
+    hollow_wall_m: float = 0.4  # a wall seen as its two faces up to this far apart is one wall (its tips)
     wall_min_extent_m: float = 0.2
     upper_reach_m: float = 0.1
     upper_min_coverage: float = 0.5
@@ -167,6 +169,19 @@ def join_dotted_walls(wall: np.ndarray, gap_px: float, min_run_px: float, theta:
     return joined
 
 
+def _near_wall_tips(wall: np.ndarray, run: int, hollow_px: float = 0.0) -> np.ndarray:
+    """Pixels within half a wall run of a wall's tip: an end point of the walls' skeleton, once walls seen
+    as their two faces (hollow, up to ``hollow_px`` thick) are closed. A wall that ends in a crossing wall
+    at any angle (a slanted corridor wall, a curved wall) has a junction there, no tip: (H, W) bool."""
+    solid = wall.astype(np.uint8)
+    if hollow_px > 0:
+        solid = cv2.morphologyEx(solid, cv2.MORPH_CLOSE, _disk(hollow_px / 2))
+    skeleton = skeletonize(solid > 0).astype(np.uint8)
+    neighbours = cv2.filter2D(skeleton, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
+    tips = (skeleton > 0) & (neighbours == 2)
+    return cv2.dilate(tips.astype(np.uint8), np.ones((run, run), np.uint8)) > 0
+
+
 def _row_bridges(
     wall: np.ndarray,
     max_gap_px: float,
@@ -174,10 +189,12 @@ def _row_bridges(
     corner_px: float,
     jamb_px: float = 0.0,
     jamb_min_px: float = 0.0,
+    hollow_px: float = 0.0,
 ) -> np.ndarray:
     """Row gaps of at most ``max_gap_px`` between two wall pixels of which at least one is the free
     end of a wall along the row: part of a row run of ``min_run_px``, not of a column run (at a
-    T-junction the wall along the row ends in a crossing wall, and its line does not go on). The
+    T-junction the wall along the row ends in a crossing wall, and its line does not go on), and near
+    a tip of the walls' skeleton (not ending in a slanted or curved wall; ``_near_wall_tips``). The
     other side may be the end of a crossing wall that stops up to ``corner_px`` short of the row
     (a wall drawn one pixel shorter than its neighbour). A row run that ends at a T-junction is
     bridged too where the other side is a jamb: a stub sticking out of a crossing wall by up to
@@ -189,7 +206,7 @@ def _row_bridges(
     along = cv2.morphologyEx(src, cv2.MORPH_OPEN, np.ones((1, run), np.uint8)) > 0
     across = cv2.morphologyEx(src, cv2.MORPH_OPEN, np.ones((run, 1), np.uint8))
     reach = 2 * corner + 1  # a corner's end pixel may stick out past the crossing wall
-    free_end = along & ~(cv2.dilate(across, np.ones((3, reach), np.uint8)) > 0)
+    free_end = along & ~(cv2.dilate(across, np.ones((3, reach), np.uint8)) > 0) & _near_wall_tips(wall, run, hollow_px)
     free_end = cv2.dilate(free_end.astype(np.uint8), np.ones((1, 3), np.uint8)) > 0  # the run's last pixel
     target = wall | (cv2.dilate(across, np.ones((2 * corner + 1, 1), np.uint8)) > 0)
     h, w = wall.shape
@@ -222,12 +239,14 @@ def bridge_openings(
     theta: float | None = None,
     jamb_px: float = 0.0,
     jamb_min_px: float = 0.0,
+    hollow_px: float = 0.0,
 ) -> np.ndarray:
     """Virtual walls: gaps of up to ``max_gap_px`` in a wall line (a wall run of at least ``min_run_px``
     on one side, a wall on the other), along the two dominant wall directions; bridging pixels only.
     A run ending within ``corner_px`` of a crossing wall is a corner or a T-junction, not an opening,
     unless the other side is a jamb sticking out of a crossing wall by more than ``jamb_min_px`` and up
-    to ``jamb_px`` (``_row_bridges``).
+    to ``jamb_px`` (``_row_bridges``). A run ending in a wall at any other angle has no free end either
+    (walls scanned as two faces up to ``hollow_px`` apart count as one).
     Two parallel walls (a corridor) are never bridged: neither runs across the gap between them.
     ``theta``: the dominant direction (default: ``dominant_angle(wall)``)."""
     if not wall.any():
@@ -241,7 +260,8 @@ def bridge_openings(
         forward = cv2.getRotationMatrix2D((w / 2, h / 2), np.degrees(angle), 1.0)
         forward[:, 2] += (size - w) / 2, (size - h) / 2
         turned = cv2.warpAffine(wall.astype(np.uint8), forward, (size, size), flags=cv2.INTER_NEAREST) > 0
-        rows = _row_bridges(turned, max_gap_px, min_run_px, corner_px, jamb_px, jamb_min_px).astype(np.uint8)
+        rows = _row_bridges(turned, max_gap_px, min_run_px, corner_px, jamb_px, jamb_min_px, hollow_px)
+        rows = rows.astype(np.uint8)
         back = cv2.warpAffine(rows, forward, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderValue=0)
         bridged |= back > 0
     return bridged & ~wall
@@ -387,6 +407,7 @@ def compute_evidence(
             direction,
             config.jamb_m / mpp,
             config.jamb_min_m / mpp,
+            config.hollow_wall_m / mpp,
         )
         if config.max_opening_m > 0
         else None

@@ -104,6 +104,40 @@ def test_a_bump_on_the_far_wall_is_no_jamb() -> None:
     assert bridge_openings(_open_side_wall(10), **kwargs)[108:162, 98:102].all()  # a 10 px stub
 
 
+def _slanted_corridor() -> np.ndarray:
+    """Rooms whose axis-aligned walls end on the two walls of a corridor slanted at 40 degrees (24 px
+    wide): a wall from the top on the upper one, its continuation and a wall from the right on the lower
+    one; one wall standing on the bottom ends free 40 px below the latter (a real opening)."""
+    img = np.zeros((240, 240), np.uint8)
+    cv2.rectangle(img, (20, 20), (220, 220), 1, 3)
+    cv2.line(img, (20, 170), (220, 2), 1, 3)
+    cv2.line(img, (20, 205), (220, 37), 1, 3)
+    cv2.line(img, (100, 20), (100, 102), 1, 3)
+    cv2.line(img, (100, 137), (100, 220), 1, 3)
+    cv2.line(img, (121, 120), (220, 120), 1, 3)
+    cv2.line(img, (160, 220), (160, 180), 1, 3)
+    return img > 0
+
+
+def test_walls_ending_on_a_slanted_wall_are_not_bridged_across_the_corridor() -> None:
+    bridged = bridge_openings(_slanted_corridor(), max_gap_px=60, min_run_px=20, corner_px=2, theta=0.0, jamb_px=10)
+    assert not bridged[104:136, 97:104].any()  # the wall from the top does not go on across the corridor
+    assert not bridged[116:125, 60:120].any()  # nor does the wall from the right
+    assert bridged[125:178, 158:163].all(axis=1).mean() > 0.9  # the free wall end is still bridged
+    assert not bridged[:, :150].any()
+
+
+def test_a_wall_scanned_as_its_two_faces_is_bridged_at_its_free_end() -> None:
+    """A thick wall seen as the outlines of its faces (hollow, 6 px thick), opened over x 80-120."""
+    wall = np.zeros((200, 200), bool)
+    wall[20:24, 20:180] = wall[176:180, 20:180] = wall[20:180, 20:24] = wall[20:180, 176:180] = True
+    for x0, x1 in ((20, 80), (120, 180)):
+        wall[97, x0:x1] = wall[103, x0:x1] = True
+        wall[97:104, x0] = wall[97:104, x1 - 1] = True
+    bridged = bridge_openings(wall, max_gap_px=60, min_run_px=20, corner_px=2, theta=0.0, hollow_px=8)
+    assert bridged[97:104, 82:118].all(axis=1).any()
+
+
 def test_dotted_walls_are_joined_along_the_walls_only() -> None:
     wall = np.zeros((100, 200), bool)
     wall[50, 10:190:4] = True  # a wall sampled every 4 px (3 px gaps)
