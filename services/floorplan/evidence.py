@@ -199,7 +199,8 @@ def _row_bridges(
     (a wall drawn one pixel shorter than its neighbour). A row run that ends at a T-junction is
     bridged too where the other side is a jamb: a stub sticking out of a crossing wall by up to
     ``jamb_px`` along the row and by more than ``jamb_min_px`` (a bump on the crossing wall's face is
-    no jamb), the wall's line going on beyond the opening: (H, W) bool."""
+    no jamb), the wall's line going on beyond the opening; so is the gap between two jambs facing each
+    other (a wall opened over its whole length but for its jambs): (H, W) bool."""
     run = max(3, int(round(min_run_px))) | 1  # odd kernels: an even one shifts the opening by a pixel
     corner = max(1, int(round(corner_px)))
     src = wall.astype(np.uint8)
@@ -227,7 +228,8 @@ def _row_bridges(
         # rooms at random.
         stub = ~(cv2.dilate(straight, np.ones((1, 2 * int(round(jamb_min_px)) + 1), np.uint8)) > 0)
         jamb &= stub
-        ends |= (along[rows, lo] & jamb[rows, hi]) | (jamb[rows, lo] & along[rows, hi])
+        jamb_lo, jamb_hi = jamb[rows, lo], jamb[rows, hi]
+        ends |= (along[rows, lo] & jamb_hi) | (jamb_lo & along[rows, hi]) | (jamb_lo & jamb_hi)
     return inside & (right - left - 1 <= max_gap_px) & ends
 
 

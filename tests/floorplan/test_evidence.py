@@ -104,6 +104,18 @@ def test_a_bump_on_the_far_wall_is_no_jamb() -> None:
     assert bridge_openings(_open_side_wall(10), **kwargs)[108:162, 98:102].all()  # a 10 px stub
 
 
+def test_a_wall_opened_but_for_its_two_jambs_is_bridged_between_them() -> None:
+    """Two rooms side by side; the wall between them is gone but for 8 px jambs on the top and bottom walls."""
+    wall = np.zeros((200, 200), bool)
+    wall[20:24, 20:180] = wall[176:180, 20:180] = wall[20:180, 20:24] = wall[20:180, 176:180] = True
+    wall[24:32, 98:102] = wall[168:176, 98:102] = True
+    kwargs = dict(max_gap_px=160, min_run_px=20, corner_px=2, theta=0.0, jamb_px=15, jamb_min_px=3)
+    assert bridge_openings(wall, **kwargs)[34:166, 98:102].all()
+    wall[24:32, 98:102] = wall[168:176, 98:102] = False
+    wall[24:26, 98:102] = wall[174:176, 98:102] = True  # two bumps facing each other are no jambs
+    assert not bridge_openings(wall, **kwargs)[30:170, 95:105].any()
+
+
 def _slanted_corridor() -> np.ndarray:
     """Rooms whose axis-aligned walls end on the two walls of a corridor slanted at 40 degrees (24 px
     wide): a wall from the top on the upper one, its continuation and a wall from the right on the lower
