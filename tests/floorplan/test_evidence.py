@@ -18,17 +18,21 @@ from services.floorplan.evidence import (
 from tests.floorplan.synthetic import draw_map, rect
 
 
+def _drawn_walls(size: int, lines: list[tuple[tuple[int, int], tuple[int, int]]]) -> np.ndarray:
+    """A (size, size) uint8 image: an outer wall 20 px inside the border and ``lines``, all 3 px thick."""
+    img = np.zeros((size, size), np.uint8)
+    cv2.rectangle(img, (20, 20), (size - 20, size - 20), 1, 3)
+    for start, end in lines:
+        cv2.line(img, start, end, 1, 3)
+    return img
+
+
 def _walls(angle_deg: float) -> np.ndarray:
     """A 160 px square with a wall across it opened over x 80-120 (y 100), a wall along y 140 (a
     40 px corridor below it), a wall standing on that one at x 60 (two T-junctions) and a wall
     hanging from the top at x 150 that ends free 40 px above the opened wall (an opening too)."""
-    img = np.zeros((200, 200), np.uint8)
-    cv2.rectangle(img, (20, 20), (180, 180), 1, 3)
-    cv2.line(img, (20, 100), (80, 100), 1, 3)
-    cv2.line(img, (120, 100), (180, 100), 1, 3)
-    cv2.line(img, (20, 140), (180, 140), 1, 3)
-    cv2.line(img, (60, 140), (60, 180), 1, 3)
-    cv2.line(img, (150, 20), (150, 60), 1, 3)
+    lines = [((20, 100), (80, 100)), ((120, 100), (180, 100)), ((20, 140), (180, 140))]
+    img = _drawn_walls(200, [*lines, ((60, 140), (60, 180)), ((150, 20), (150, 60))])
     rotation = cv2.getRotationMatrix2D((100, 100), angle_deg, 1.0)
     return cv2.warpAffine(img, rotation, (200, 200), flags=cv2.INTER_NEAREST) > 0
 
@@ -120,15 +124,9 @@ def _slanted_corridor() -> np.ndarray:
     """Rooms whose axis-aligned walls end on the two walls of a corridor slanted at 40 degrees (24 px
     wide): a wall from the top on the upper one, its continuation and a wall from the right on the lower
     one; one wall standing on the bottom ends free 40 px below the latter (a real opening)."""
-    img = np.zeros((240, 240), np.uint8)
-    cv2.rectangle(img, (20, 20), (220, 220), 1, 3)
-    cv2.line(img, (20, 170), (220, 2), 1, 3)
-    cv2.line(img, (20, 205), (220, 37), 1, 3)
-    cv2.line(img, (100, 20), (100, 102), 1, 3)
-    cv2.line(img, (100, 137), (100, 220), 1, 3)
-    cv2.line(img, (121, 120), (220, 120), 1, 3)
-    cv2.line(img, (160, 220), (160, 180), 1, 3)
-    return img > 0
+    corridor = [((20, 170), (220, 2)), ((20, 205), (220, 37))]
+    rooms = [((100, 20), (100, 102)), ((100, 137), (100, 220)), ((121, 120), (220, 120)), ((160, 220), (160, 180))]
+    return _drawn_walls(240, corridor + rooms) > 0
 
 
 def test_walls_ending_on_a_slanted_wall_are_not_bridged_across_the_corridor() -> None:
