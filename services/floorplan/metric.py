@@ -67,7 +67,7 @@ class ClassicalMetric:
     beta: float = 0.5
     gamma: float = 4.0
     rho: float = 0.15
-    rho_walls: float = 0.5
+    rho_walls: float = 1.0  # a wall inside a room is strong evidence of two rooms (0.5 merged rooms across short walls)
     inner_m: float = 0.1
     virtual_inner_m: float = 0.3
     neck_m: float = 1.3
