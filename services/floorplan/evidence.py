@@ -39,6 +39,7 @@ class EvidenceConfig:
     jamb_m: float = 0.5  # ... unless the other side is a stub sticking out of a wall by up to this; 0: off
     jamb_min_m: float = 0.1  # ... and by more than this (bumps on a wall's face are no jambs)
     hollow_wall_m: float = 0.4  # a wall seen as its two faces up to this far apart is one wall (its tips)
+    spur_m: float = 0.25  # skeleton branches up to this long are no wall tips (spurs into a junction's corners)
     wall_min_extent_m: float = 0.2
     upper_reach_m: float = 0.1
     upper_min_coverage: float = 0.5
@@ -169,16 +170,42 @@ def join_dotted_walls(wall: np.ndarray, gap_px: float, min_run_px: float, theta:
     return joined
 
 
-def _near_wall_tips(wall: np.ndarray, run: int, hollow_px: float = 0.0) -> np.ndarray:
-    """Pixels within half a wall run of a wall's tip: an end point of the walls' skeleton, once walls seen
-    as their two faces (hollow, up to ``hollow_px`` thick) are closed. A wall that ends in a crossing wall
-    at any angle (a slanted corridor wall, a curved wall) has a junction there, no tip: (H, W) bool."""
+def _skeleton_tips(skeleton: np.ndarray) -> np.ndarray:
+    """End points of a one-pixel skeleton (H, W) uint8: pixels with exactly one 8-neighbour."""
+    neighbours = cv2.filter2D(skeleton, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
+    return (skeleton > 0) & (neighbours == 2)
+
+
+def prune_spurs(skeleton: np.ndarray, length_px: int) -> np.ndarray:
+    """``skeleton`` (H, W) uint8 without its branches of up to ``length_px`` pixels that end in a tip, longer
+    branches kept whole: ``length_px`` rounds of removing tips, then the tips left grown back along the
+    skeleton as many times."""
+    pruned = skeleton.copy()
+    for _ in range(length_px):
+        pruned[_skeleton_tips(pruned)] = 0
+    grown = _skeleton_tips(pruned).astype(np.uint8)
+    for _ in range(length_px):
+        grown = cv2.dilate(grown, np.ones((3, 3), np.uint8)) & skeleton
+    return pruned | grown
+
+
+def _near_wall_tips(wall: np.ndarray, run: int, hollow_px: float = 0.0, spur_px: float = 0.0) -> np.ndarray:
+    """Pixels within half a wall run of a wall's tip along the rows, (H, W) bool: an end point of the walls'
+    skeleton, once walls seen as their two faces (hollow, up to ``hollow_px`` thick) are closed, that ends a
+    row run of the skeleton (five pixels or more, a pixel's wander across the rows allowed: within about 30
+    degrees of the rows). A wall that ends in a crossing wall at any angle (a slanted corridor wall, a
+    curved wall) has a junction there, no tip. The skeleton of a thick junction grows spurs into its
+    corners: branches of up to ``spur_px`` are pruned (``prune_spurs``), longer ones that leave across the
+    rows are no tips along them."""
     solid = wall.astype(np.uint8)
     if hollow_px > 0:
         solid = cv2.morphologyEx(solid, cv2.MORPH_CLOSE, _disk(hollow_px / 2))
     skeleton = skeletonize(solid > 0).astype(np.uint8)
-    neighbours = cv2.filter2D(skeleton, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
-    tips = (skeleton > 0) & (neighbours == 2)
+    if spur_px >= 1:
+        skeleton = prune_spurs(skeleton, int(round(spur_px)))
+    tips = _skeleton_tips(skeleton)
+    band = cv2.dilate(skeleton, np.ones((3, 1), np.uint8))  # a skeleton along the rows wanders by a pixel
+    tips &= cv2.morphologyEx(band, cv2.MORPH_OPEN, np.ones((1, 5), np.uint8)) > 0
     return cv2.dilate(tips.astype(np.uint8), np.ones((run, run), np.uint8)) > 0
 
 
@@ -190,6 +217,7 @@ def _row_bridges(
     jamb_px: float = 0.0,
     jamb_min_px: float = 0.0,
     hollow_px: float = 0.0,
+    spur_px: float = 0.0,
 ) -> np.ndarray:
     """Row gaps of at most ``max_gap_px`` between two wall pixels of which at least one is the free
     end of a wall along the row: part of a row run of ``min_run_px``, not of a column run (at a
@@ -207,7 +235,11 @@ def _row_bridges(
     along = cv2.morphologyEx(src, cv2.MORPH_OPEN, np.ones((1, run), np.uint8)) > 0
     across = cv2.morphologyEx(src, cv2.MORPH_OPEN, np.ones((run, 1), np.uint8))
     reach = 2 * corner + 1  # a corner's end pixel may stick out past the crossing wall
-    free_end = along & ~(cv2.dilate(across, np.ones((3, reach), np.uint8)) > 0) & _near_wall_tips(wall, run, hollow_px)
+    free_end = (
+        along
+        & ~(cv2.dilate(across, np.ones((3, reach), np.uint8)) > 0)
+        & _near_wall_tips(wall, run, hollow_px, spur_px)
+    )
     free_end = cv2.dilate(free_end.astype(np.uint8), np.ones((1, 3), np.uint8)) > 0  # the run's last pixel
     target = wall | (cv2.dilate(across, np.ones((2 * corner + 1, 1), np.uint8)) > 0)
     h, w = wall.shape
@@ -242,6 +274,7 @@ def bridge_openings(
     jamb_px: float = 0.0,
     jamb_min_px: float = 0.0,
     hollow_px: float = 0.0,
+    spur_px: float = 0.0,
 ) -> np.ndarray:
     """Virtual walls: gaps of up to ``max_gap_px`` in a wall line (a wall run of at least ``min_run_px``
     on one side, a wall on the other), along the two dominant wall directions; bridging pixels only.
@@ -262,7 +295,7 @@ def bridge_openings(
         forward = cv2.getRotationMatrix2D((w / 2, h / 2), np.degrees(angle), 1.0)
         forward[:, 2] += (size - w) / 2, (size - h) / 2
         turned = cv2.warpAffine(wall.astype(np.uint8), forward, (size, size), flags=cv2.INTER_NEAREST) > 0
-        rows = _row_bridges(turned, max_gap_px, min_run_px, corner_px, jamb_px, jamb_min_px, hollow_px)
+        rows = _row_bridges(turned, max_gap_px, min_run_px, corner_px, jamb_px, jamb_min_px, hollow_px, spur_px)
         rows = rows.astype(np.uint8)
         back = cv2.warpAffine(rows, forward, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderValue=0)
         bridged |= back > 0
@@ -410,6 +443,7 @@ def compute_evidence(
             config.jamb_m / mpp,
             config.jamb_min_m / mpp,
             config.hollow_wall_m / mpp,
+            config.spur_m / mpp,
         )
         if config.max_opening_m > 0
         else None

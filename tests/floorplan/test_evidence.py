@@ -13,6 +13,7 @@ from services.floorplan.evidence import (
     dominant_angle,
     enclosed_by,
     join_dotted_walls,
+    prune_spurs,
     upper_band,
 )
 from tests.floorplan.synthetic import draw_map, rect
@@ -135,6 +136,47 @@ def test_walls_ending_on_a_slanted_wall_are_not_bridged_across_the_corridor() ->
     assert not bridged[116:125, 60:120].any()  # nor does the wall from the right
     assert bridged[125:178, 158:163].all(axis=1).mean() > 0.9  # the free wall end is still bridged
     assert not bridged[:, :150].any()
+
+
+def _slanted_junction(thickness: int, dx: int = 0, dy: int = 0) -> np.ndarray:
+    """A wall along the rows from the right (y 100) that ends in a wall slanted at 60 degrees, both overshooting
+    the junction by a few pixels as scanned walls do; the slanted wall shifted by (dx, dy) px."""
+    img = _drawn_walls(200, [])
+    cv2.line(img, (96, 100), (180, 100), 1, thickness)
+    cv2.line(img, (98 + dx, 96 + dy), (160 + dx, 203 + dy), 1, thickness)
+    return img > 0
+
+
+JUNCTION_KWARGS = dict(max_gap_px=100, min_run_px=12, corner_px=2, theta=0.0, jamb_px=10, jamb_min_px=2, hollow_px=8)
+
+
+def test_the_spurs_of_a_slanted_junction_are_no_free_wall_ends() -> None:
+    """The skeleton of such a junction grows spurs into its corners; they must not cut the room on the left
+    along the wall's line. Before spurs were told apart, all 27 variants (three thicknesses, one-pixel
+    shifts) were bridged; the rule is a pixel-level one, so a few still are."""
+    variants = [(t, dx, dy) for t in (3, 4, 5) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
+    bridged = [
+        bridge_openings(_slanted_junction(*v), spur_px=5, **JUNCTION_KWARGS)[95:106, 25:92].any() for v in variants
+    ]
+    assert sum(bridged) <= 6
+    assert not bridge_openings(_slanted_junction(4), spur_px=5, **JUNCTION_KWARGS)[95:106, 25:92].any()
+
+
+def test_a_free_wall_end_beside_a_slanted_junction_is_still_bridged() -> None:
+    wall = _slanted_junction(4)
+    wall[95:106, 60:73] = False  # an opening over x 60-72: the wall's piece on the right ends free at x 73
+    wall[98:103, 20:60] = True
+    assert bridge_openings(wall, spur_px=5, **JUNCTION_KWARGS)[98:103, 62:71].all(axis=1).any()
+
+
+def test_prune_spurs_drops_short_branches_and_keeps_long_ones_whole() -> None:
+    skeleton = np.zeros((40, 60), np.uint8)
+    skeleton[20, 5:55] = 1  # a long wall
+    skeleton[17:20, 30] = 1  # a 3 px spur
+    skeleton[5:20, 45] = 1  # a 15 px branch
+    pruned = prune_spurs(skeleton, 4)
+    assert not pruned[17:19, 30].any()  # what is left of it is no tip: a bump on the wall line
+    assert (pruned[20, 5:55] == 1).all() and (pruned[5:20, 45] == 1).all()
 
 
 def test_a_wall_scanned_as_its_two_faces_is_bridged_at_its_free_end() -> None:

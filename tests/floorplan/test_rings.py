@@ -122,11 +122,6 @@ def test_ring_corridor_around_two_rooms(method, tmp_path):
     assert (score.pred_rooms, score.correct_rooms) == (3, 3), [round(r.area_m2, 1) for r in result.plan.rooms]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known limitation (issue #7): wall openings of ~1.3 m onto a 1.5 m ring corridor are not closed, "
-    "and virtual walls at the block's corners can cut the corridor's ring open",
-)
 @pytest.mark.parametrize("method", ["classical", "full"])
 def test_ring_corridor_of_the_rings_preset(method, tmp_path):
     preset, seed, index = RINGS_SCENE
