@@ -6,7 +6,8 @@ Library API (metres everywhere; z up; ground-truth rooms are interior free space
 - ``simulate_building(preset, rng, *, index=0) -> Building``: storeys with room polygons, doors,
   windows, glass walls, ceiling heights; ``Building.floorplan()`` gives the FloorPlan.
 - ``scan_plan(building_or_floorplan, rng, preset="s3d-like") -> (xyz (N, 3) float32, rgb (N, 3) uint8)``:
-  ray-cast scan from stations with occlusion, noise, clutter, misregistration and outliers; a bare
+  ray-cast scan from stations with occlusion, noise, clutter, misregistration and outliers (or, for a
+  preset whose ``ScanSpec.model`` is "surface", every surface sampled evenly without occlusion); a bare
   FloorPlan is scanned with walls = the gaps between its rooms.
 - ``generate_scene(preset, seed, index, *, scan=None) -> SimScene(points, colors, plan, eval_transform,
   building, ...)``: scene ``index`` depends on (preset, seed, index) only; ``eval_transform`` is the
@@ -16,11 +17,12 @@ Library API (metres everywhere; z up; ground-truth rooms are interior free space
 - ``write_dataset(preset, count, seed, out_dir, *, density=False, workers=1) -> dict``: files
   ``scene_XXXXX.ply`` / ``.geojson`` (/ ``_density.npy``) and ``index.json``.
 - ``PRESETS`` / ``get_preset(name)``: s3d-like, nonmanhattan, hard, large, rings, two-storey,
-  s3d-plans (real Structured3D test plans), real-shapes (real Matterport3D outlines); the last two
-  raise InputError when ``../shared/real_data`` is absent.
+  s3d-plans (real Structured3D test plans), s3d-surface (the same plans, surface-sampled: a second scan
+  model), real-shapes (real Matterport3D outlines); the last three raise InputError when
+  ``../shared/real_data`` is absent.
 
 Modules: ``shapes`` (footprints, polygon helpers), ``plans`` (partition, walls, doors), ``clutter``
-(furniture, stations), ``scan`` (ray casting), ``sources`` (real plans), ``presets``, ``scene``,
+(furniture, stations), ``scan`` (ray casting), ``surface`` (surface sampling), ``sources`` (real plans), ``presets``, ``scene``,
 ``dataset``.
 """
 

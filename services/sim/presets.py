@@ -85,6 +85,14 @@ PRESETS: dict[str, Preset] = {
             source="structured3d",
         ),
         Preset(
+            "s3d-surface",
+            "the real Structured3D test plans sampled evenly on every surface (no stations, no occlusion): "
+            "a second scan model, as a point cloud sampled from a mesh",
+            PlanSpec(families=(("structured3d", 1.0),), ceiling_m=(2.5, 3.2)),
+            ScanSpec(points=(150_000, 300_000), vary=0.5, model="surface"),
+            source="structured3d",
+        ),
+        Preset(
             "real-shapes",
             "apartments whose footprints are real Matterport3D room outlines (../shared/real_data/room_shapes)",
             PlanSpec(families=(("apartment", 1.0),), rooms=(3, 12), real_footprint=1.0, rotate=0.3),

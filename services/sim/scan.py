@@ -23,6 +23,7 @@ from services.sim.plans import Building, Storey
 WALL, LINTEL, FURNITURE, GLASS = 0, 1, 2, 3
 FLOOR, CEILING, TOP, OUTLIER = 4, 5, 6, 7
 NEAREST = 12  # obstacle hits kept per azimuth (a wall always ends the ray)
+SCAN_MODELS = ("rays", "surface")
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,7 @@ class ScanSpec:
     dropout_patches: float = 0.0  # unscanned wall patches per room
     return_rate: float = 1.0  # fraction of rays returning a point (dark or specular surfaces)
     vary: float = 0.0  # per-scene log-uniform spread of clutter, noise, misregistration and outliers
+    model: str = "rays"  # "rays": stations casting rays (this module); "surface": every surface sampled (surface.py)
 
 
 def varied(spec: ScanSpec, rng: np.random.Generator) -> ScanSpec:
@@ -77,9 +79,15 @@ class Obstacles:
 def scan_building(building: Building, spec: ScanSpec, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Points (N, 3) float32 metres (z up from the lowest floor) and colours (N, 3) uint8 of ``building``."""
     spec = varied(spec, rng)
+    if spec.model not in SCAN_MODELS:
+        raise ValueError(f"unknown scan model {spec.model!r}; known: {', '.join(SCAN_MODELS)}")
+    if spec.model == "surface":
+        from services.sim.surface import sample_storey as scan_one  # surface.py builds on this module
+    else:
+        scan_one = scan_storey
     xyz, rgb = [], []
     for storey in building.storeys:
-        points, colours = scan_storey(storey, spec, rng)
+        points, colours = scan_one(storey, spec, rng)
         xyz.append(points)
         rgb.append(colours)
     points, colours = _add_outliers(np.concatenate(xyz), np.concatenate(rgb), spec, rng)
