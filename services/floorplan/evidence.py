@@ -382,7 +382,7 @@ def compute_evidence(
     """Evidence from a density map ``image`` (H, W) >= 0 (walls dense).
 
     ``known_free`` (H, W) bool marks pixels known to be free (occupancy maps); ``wall_extent`` (H, W)
-    ``wall_extent`` (H, W) is the vertical extent of the points between floor and ceiling (point clouds),
+    is the vertical extent of the points between floor and ceiling (point clouds),
     in ``height_bin_m`` bins (``vertical_extent``): walls are then the pixels spanning at least
     ``wall_min_extent_m``, which a scanner's dense floor near its station cannot fake, and the scanned
     footprint comes from ``image``. ``upper_extent`` (H, W), the same for the storey's top band
