@@ -22,8 +22,8 @@ Library API (metres everywhere; z up; ground-truth rooms are interior free space
   ``../shared/real_data`` is absent.
 
 Modules: ``shapes`` (footprints, polygon helpers), ``plans`` (partition, walls, doors), ``clutter``
-(furniture, stations), ``scan`` (ray casting), ``surface`` (surface sampling), ``sources`` (real plans), ``presets``, ``scene``,
-``dataset``.
+(furniture, stations), ``scan`` (ray casting), ``surface`` (surface sampling), ``sources`` (real plans),
+``presets``, ``scene``, ``dataset``.
 """
 
 from services.sim.dataset import write_dataset
