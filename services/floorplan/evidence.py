@@ -8,6 +8,7 @@ into pixels with the map's resolution, so the same settings work at any scale.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -39,6 +40,7 @@ class EvidenceConfig:
     jamb_m: float = 0.5  # ... unless the other side is a stub sticking out of a wall by up to this; 0: off
     jamb_min_m: float = 0.1  # ... and by more than this (bumps on a wall's face are no jambs)
     hollow_wall_m: float = 0.4  # a wall seen as its two faces up to this far apart is one wall (its tips)
+    slanted_share: float = 0.1  # wall directions holding this share of the walls are bridged too; 0: two only
     spur_m: float = 0.25  # skeleton branches up to this long are no wall tips (spurs into a junction's corners)
     wall_min_extent_m: float = 0.2
     upper_reach_m: float = 0.1
@@ -119,32 +121,74 @@ def long_walls(wall: np.ndarray, min_extent_px: float) -> np.ndarray:
     return keep[labels]
 
 
-def dominant_angle(wall: np.ndarray, window_deg: float = 12.0, rounds: int = 4) -> float:
-    """The walls' dominant direction modulo 90 degrees (radians in [0, pi/2)), from the gradient
-    orientations of the blurred wall mask (modulo 90 degrees, weighted by gradient magnitude): the
-    peak of their histogram smoothed over ``window_deg``, then ``rounds`` times the weighted circular
-    mean of the orientations within ``window_deg`` of the estimate. Slanted walls form peaks of their
-    own and do not pull the main direction off; the raster's stair steps average out around it."""
+def _orientations(wall: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gradient orientations of the blurred wall mask modulo 90 degrees (degrees) and their magnitudes."""
     blurred = cv2.GaussianBlur(wall.astype(np.float32), (0, 0), 1.5)
     gx = cv2.Sobel(blurred, cv2.CV_32F, 1, 0)
     gy = cv2.Sobel(blurred, cv2.CV_32F, 0, 1)
     mag = np.hypot(gx, gy)
     strong = mag > 1e-3 * max(float(mag.max()), 1e-12)
-    if not strong.any():
-        return 0.0
-    weights = mag[strong].astype(np.float64)
-    quad = np.degrees(np.arctan2(gy[strong], gx[strong])) % 90.0  # orientation modulo 90 degrees
+    return np.degrees(np.arctan2(gy[strong], gx[strong])) % 90.0, mag[strong].astype(np.float64)
+
+
+def _smoothed_histogram(quad: np.ndarray, weights: np.ndarray, half: int) -> np.ndarray:
+    """(90,) weights of orientations per degree, summed over +-``half`` degrees (circular modulo 90)."""
     hist = np.bincount(np.minimum(quad.astype(int), 89), weights, minlength=90)
-    half = int(window_deg)
-    smooth = np.convolve(np.concatenate([hist[-half:], hist, hist[:half]]), np.ones(2 * half + 1), mode="valid")
-    estimate = float(np.argmax(smooth)) + 0.5
+    return np.convolve(np.concatenate([hist[-half:], hist, hist[:half]]), np.ones(2 * half + 1), mode="valid")
+
+
+def _refine(quad: np.ndarray, weights: np.ndarray, estimate: float, window_deg: float, rounds: int) -> float:
+    """``rounds`` times the weighted circular mean (modulo 90) of the orientations within ``window_deg``."""
     for _ in range(rounds):
         delta = (quad - estimate + 45.0) % 90.0 - 45.0
         near = np.abs(delta) <= window_deg
         if not near.any():
             break
         estimate += float(np.average(delta[near], weights=weights[near]))
-    return float(np.radians(estimate % 90.0))
+    return estimate % 90.0
+
+
+def dominant_angle(wall: np.ndarray, window_deg: float = 12.0, rounds: int = 4) -> float:
+    """The walls' dominant direction modulo 90 degrees (radians in [0, pi/2)), from the gradient
+    orientations of the blurred wall mask (modulo 90 degrees, weighted by gradient magnitude): the
+    peak of their histogram smoothed over ``window_deg``, then ``rounds`` times the weighted circular
+    mean of the orientations within ``window_deg`` of the estimate. Slanted walls form peaks of their
+    own and do not pull the main direction off; the raster's stair steps average out around it."""
+    quad, weights = _orientations(wall)
+    if quad.size == 0:
+        return 0.0
+    smooth = _smoothed_histogram(quad, weights, int(window_deg))
+    return float(np.radians(_refine(quad, weights, float(np.argmax(smooth)) + 0.5, window_deg, rounds)))
+
+
+def slanted_angles(
+    wall: np.ndarray, theta: float, min_share: float = 0.1, min_apart_deg: float = 20.0, window_deg: float = 6.0
+) -> list[float]:
+    """Directions of slanted walls modulo 90 degrees (radians): peaks of the walls' orientation histogram
+    (as ``dominant_angle``, smoothed over ``window_deg``) at least ``min_apart_deg`` from ``theta`` and
+    from each other, each holding at least ``min_share`` of the walls' gradient weight."""
+    quad, weights = _orientations(wall)
+    if quad.size == 0:
+        return []
+    half = int(window_deg)
+    smooth = _smoothed_histogram(quad, weights, half)
+    total = float(weights.sum())
+    found = [np.degrees(theta) % 90.0]
+    out = []
+    degrees = np.arange(90) + 0.5
+    while True:
+        apart = np.ones(90, bool)
+        for f in found:
+            apart &= np.abs((degrees - f + 45.0) % 90.0 - 45.0) >= min_apart_deg
+        if not apart.any():
+            break
+        peak = float(degrees[np.argmax(np.where(apart, smooth, -1.0))])
+        if smooth[int(peak)] < min_share * total:
+            break
+        estimate = _refine(quad, weights, peak, window_deg, 4)
+        found.append(estimate)
+        out.append(float(np.radians(estimate)))
+    return out
 
 
 def line_kernel(length_px: float, angle: float) -> np.ndarray:
@@ -275,6 +319,7 @@ def bridge_openings(
     jamb_min_px: float = 0.0,
     hollow_px: float = 0.0,
     spur_px: float = 0.0,
+    slanted: Sequence[float] = (),
 ) -> np.ndarray:
     """Virtual walls: gaps of up to ``max_gap_px`` in a wall line (a wall run of at least ``min_run_px``
     on one side, a wall on the other), along the two dominant wall directions; bridging pixels only.
@@ -283,14 +328,15 @@ def bridge_openings(
     to ``jamb_px`` (``_row_bridges``). A run ending in a wall at any other angle has no free end either
     (walls scanned as two faces up to ``hollow_px`` apart count as one).
     Two parallel walls (a corridor) are never bridged: neither runs across the gap between them.
-    ``theta``: the dominant direction (default: ``dominant_angle(wall)``)."""
+    ``theta``: the dominant direction (default: ``dominant_angle(wall)``); ``slanted``: further wall
+    directions modulo 90 degrees (radians, ``slanted_angles``), bridged the same way."""
     if not wall.any():
         return np.zeros_like(wall, dtype=bool)
     theta = dominant_angle(wall) if theta is None else theta
     h, w = wall.shape
     size = int(np.ceil(np.hypot(h, w))) + 2
     bridged = np.zeros(wall.shape, bool)
-    for angle in (theta, theta + np.pi / 2):
+    for angle in [a + quarter for a in (theta, *slanted) for quarter in (0.0, np.pi / 2)]:
         # Rotate the direction onto the rows, bridge row gaps, rotate back (nearest neighbour).
         forward = cv2.getRotationMatrix2D((w / 2, h / 2), np.degrees(angle), 1.0)
         forward[:, 2] += (size - w) / 2, (size - h) / 2
@@ -444,6 +490,7 @@ def compute_evidence(
             config.jamb_min_m / mpp,
             config.hollow_wall_m / mpp,
             config.spur_m / mpp,
+            slanted_angles(structural, direction, config.slanted_share) if config.slanted_share > 0 else (),
         )
         if config.max_opening_m > 0
         else None

@@ -14,6 +14,7 @@ from services.floorplan.evidence import (
     enclosed_by,
     join_dotted_walls,
     prune_spurs,
+    slanted_angles,
     upper_band,
 )
 from tests.floorplan.synthetic import draw_map, rect
@@ -177,6 +178,28 @@ def test_prune_spurs_drops_short_branches_and_keeps_long_ones_whole() -> None:
     pruned = prune_spurs(skeleton, 4)
     assert not pruned[17:19, 30].any()  # what is left of it is no tip: a bump on the wall line
     assert (pruned[20, 5:55] == 1).all() and (pruned[5:20, 45] == 1).all()
+
+
+def _diagonal_wall_with_a_door() -> np.ndarray:
+    """A square room crossed by a wall at 45 degrees, opened over 30 px in its middle (a door)."""
+    return _drawn_walls(200, [((20, 180), (85, 115)), ((115, 85), (180, 20))]) > 0
+
+
+def test_a_door_in_a_slanted_wall_is_bridged_along_the_slanted_direction() -> None:
+    wall = _diagonal_wall_with_a_door()
+    slanted = slanted_angles(wall, 0.0)
+    assert len(slanted) == 1 and np.degrees(slanted[0]) == pytest.approx(45.0, abs=2.0)
+    kwargs = dict(max_gap_px=60, min_run_px=12, corner_px=2, theta=0.0, hollow_px=8, spur_px=5)
+    assert not bridge_openings(wall, **kwargs).any()  # the two dominant directions alone miss it
+    bridged = bridge_openings(wall, slanted=slanted, **kwargs)
+    diagonal = [bridged[v - 2 : v + 3, 200 - v - 2 : 200 - v + 3].any() for v in range(90, 111)]
+    assert all(diagonal) and bridged.sum() < 150
+
+
+def test_manhattan_walls_have_no_slanted_directions() -> None:
+    for angle in (0.0, 25.0):
+        wall = _walls(angle)
+        assert slanted_angles(wall, dominant_angle(wall)) == []
 
 
 def test_a_wall_scanned_as_its_two_faces_is_bridged_at_its_free_end() -> None:
