@@ -322,7 +322,8 @@ def bridge_openings(
     slanted: Sequence[float] = (),
 ) -> np.ndarray:
     """Virtual walls: gaps of up to ``max_gap_px`` in a wall line (a wall run of at least ``min_run_px``
-    on one side, a wall on the other), along the two dominant wall directions; bridging pixels only.
+    on one side, a wall on the other), along the two dominant wall directions (and ``slanted`` ones);
+    bridging pixels only.
     A run ending within ``corner_px`` of a crossing wall is a corner or a T-junction, not an opening,
     unless the other side is a jamb sticking out of a crossing wall by more than ``jamb_min_px`` and up
     to ``jamb_px`` (``_row_bridges``). A run ending in a wall at any other angle has no free end either
