@@ -8,6 +8,11 @@ room's matched IoU, whether a decoded index is a room, and the denominator max(#
 Validation on held-out scenes: RMSE, Spearman rank correlation, and how often the ground-truth plan scores
 above its perturbed versions.
 
+A step draws ``batch_size / plans_per_scene`` scenes and ``plans_per_scene`` plans on each, under one augmentation
+per scene (``make_examples``): the evidence encoder E, which does not depend on F, runs once per scene and its
+features are shared by the scene's plans (``room_loss``), and no map is zero-padded to a larger scene's size when
+one scene fills the step. ``plans_per_scene`` = 1 is the earlier step (one scene per plan).
+
 ``inputs="evidence"`` (the default): each scene is taken as the pipeline loads it
 (``models.scenes.pipeline_view``), its ``Evidence`` (``scene_evidence``) resampled to the working resolution
 ``metres_per_pixel`` (``models.segmenter.working_channels``), the ground-truth rooms scaled with it
@@ -49,8 +54,9 @@ class MetricTrainConfig:
     val_preset: str = "s3d-like"
     train_scenes: int = 320
     val_scenes: int = 40
-    steps: int = 1300
-    batch_size: int = 8
+    steps: int = 2300
+    batch_size: int = 16  # plans per step
+    plans_per_scene: int = 8  # plans per scene and step, sharing the scene's augmentation and evidence features E
     lr: float = 1e-3
     width: int = 16
     val_every: int = 200
@@ -120,6 +126,42 @@ def room_targets(gt_masks: np.ndarray, pred_masks: np.ndarray, order: Sequence[i
     return by_index
 
 
+def make_examples(
+    scene: Scene | EvidenceScene,
+    rng: np.random.Generator,
+    count: int = 1,
+    plans: Sequence[data.Plan] | None = None,
+    augment: bool = True,
+) -> list[tuple]:
+    """``count`` examples (as ``make_example``) of one scene, all under the same augmentation (sampled plans
+    unless ``plans`` is given): the maps are shared, so the evidence encoder runs once for all of them.
+
+    Random draws in order: the plans, the augmentation, then each plan's index shuffle (``count`` = 1 draws as
+    ``make_example`` always did).
+    """
+    density, gt_plan = scene.density, scene.rooms_px
+    shape = density.shape[-2:]
+    if plans is None:
+        gt_masks = data.plan_masks(gt_plan, shape)
+        plans = [data.sample_plan(gt_plan, gt_masks, rng) for _ in range(count)]
+    plans = list(plans)
+    if augment:
+        density, (gt_plan, *plans) = data.augment_scene(density, [gt_plan, *plans], rng)
+        if density.ndim == 2:  # the density map's percentile normalisation varies; evidence is scaled to walls
+            density = data.random_gain(density, rng)
+    shape = density.shape[-2:]
+    maps = density.astype(np.float32)
+    gt_masks = data.nonempty(data.plan_masks(gt_plan, shape))
+    examples = []
+    for plan in plans:
+        drawn = [room for room in plan if len(room) >= 3]
+        pred_masks = data.plan_masks(drawn, shape)
+        target = data.plan_score(gt_masks, data.nonempty(pred_masks))
+        index, order = render_index_image(drawn, shape, rng)
+        examples.append((maps, index, target, room_targets(gt_masks, pred_masks, order), len(gt_masks)))
+    return examples
+
+
 def make_example(
     scene: Scene | EvidenceScene, rng: np.random.Generator, plan: data.Plan | None = None, augment: bool = True
 ):
@@ -130,21 +172,7 @@ def make_example(
     The maps and both plans go through the same rotation / flip / shift (vertices transformed
     exactly, so F is rendered from polygons as at run time).
     """
-    density, gt_plan = scene.density, scene.rooms_px
-    shape = density.shape[-2:]
-    if plan is None:
-        plan = data.sample_plan(gt_plan, data.plan_masks(gt_plan, shape), rng)
-    if augment:
-        density, (gt_plan, plan) = data.augment_scene(density, [gt_plan, plan], rng)
-        if density.ndim == 2:  # the density map's percentile normalisation varies; evidence is scaled to walls
-            density = data.random_gain(density, rng)
-    shape = density.shape[-2:]
-    drawn = [room for room in plan if len(room) >= 3]
-    gt_masks = data.nonempty(data.plan_masks(gt_plan, shape))
-    pred_masks = data.plan_masks(drawn, shape)
-    target = data.plan_score(gt_masks, data.nonempty(pred_masks))
-    index, order = render_index_image(drawn, shape, rng)
-    return density.astype(np.float32), index, target, room_targets(gt_masks, pred_masks, order), len(gt_masks)
+    return make_examples(scene, rng, 1, None if plan is None else [plan], augment)[0]
 
 
 def _pad(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -153,11 +181,12 @@ def _pad(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return np.pad(image, pad) if (h, w) != tuple(shape) else image
 
 
-def _batch(examples: list[tuple]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Stacked maps (B, C, H, W), F (B, 1, H, W) and targets; maps of different sizes are zero-padded
-    at the bottom / right to the largest (no evidence, no room)."""
+def _batch(examples: list[tuple], plans_per_scene: int = 1) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Stacked maps (B / plans_per_scene, C, H, W), F (B, 1, H, W) and targets (B,); maps of different sizes are
+    zero-padded at the bottom / right to the largest (no evidence, no room). With ``plans_per_scene`` = k,
+    examples come in runs of k sharing one map (``make_examples``) and the maps are stacked once per run."""
     shape = (max(e[1].shape[0] for e in examples), max(e[1].shape[1] for e in examples))
-    maps = np.stack([_pad(e[0], shape) for e in examples])
+    maps = np.stack([_pad(e[0], shape) for e in examples[::plans_per_scene]])
     density = torch.from_numpy(maps[:, None] if maps.ndim == 3 else maps)
     index = torch.from_numpy(np.stack([_pad(e[1], shape) for e in examples]))[:, None]
     target = torch.tensor([e[2] for e in examples], dtype=torch.float32)
@@ -237,12 +266,19 @@ def room_loss(
     target: torch.Tensor,
     examples: list[tuple],
     config: MetricTrainConfig,
+    plans_per_scene: int = 1,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(RMSE of f, training loss): RMSE of f + room_weight * (RMSE of the rooms' q_i against their matched IoUs
     + binary cross-entropy of e_i, index i <= R) + count_weight * mean squared log error of the predicted
-    denominator against max(#gt, R)."""
+    denominator against max(#gt, R).
+
+    ``density`` holds one map per run of ``plans_per_scene`` examples (``_batch``): the evidence features E are
+    computed once per map and shared by the run's plans."""
     sizes = [tuple(e[1].shape) for e in examples]
-    scores, rooms, counts = network.parts(network.encode(density), index, sizes)
+    features = network.encode(density)
+    if plans_per_scene > 1:
+        features = features.repeat_interleave(plans_per_scene, dim=0)
+    scores, rooms, counts = network.parts(features, index, sizes)
     rmse = _rmse(scores, target)
     q = torch.cat([r[1] for r in rooms])
     q_target = torch.cat([_room_target(e[3], r[0]) for e, r in zip(examples, rooms, strict=True)])
@@ -280,16 +316,22 @@ def train_metric(
     val_examples = validation_set(val, config.val_plans_per_scene, config.seed + 1)
     ranking = ranking_set(val, config.ranking_plans_per_scene, config.seed + 2)
     history: dict = {"step": [], "train_rmse": [], "val": []}
+    plans_per_scene = max(1, min(config.plans_per_scene, config.batch_size))
+    scenes_per_step = max(1, config.batch_size // plans_per_scene)
     running: list[float] = []
     start = time.time()
     for step in range(1, config.steps + 1):
         network.train()
-        examples = [make_example(train[int(rng.integers(len(train)))], rng) for _ in range(config.batch_size)]
-        density, index, target = _batch(examples)
+        examples = [
+            example
+            for _ in range(scenes_per_step)
+            for example in make_examples(train[int(rng.integers(len(train)))], rng, plans_per_scene)
+        ]
+        density, index, target = _batch(examples, plans_per_scene)
         if isinstance(network, RoomMetricNetwork):
-            rmse, loss = room_loss(network, density, index, target, examples, config)
+            rmse, loss = room_loss(network, density, index, target, examples, config, plans_per_scene)
         else:
-            rmse = loss = _rmse(network(density, index), target)
+            rmse = loss = _rmse(network(density.repeat_interleave(plans_per_scene, dim=0), index), target)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()

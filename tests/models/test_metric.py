@@ -19,8 +19,11 @@ from models.metric import (
 from models.scenes import scene_evidence
 from models.train_metric import (
     MetricTrainConfig,
+    _batch,
     evidence_scene,
     make_example,
+    make_examples,
+    room_loss,
     save_metric,
     scenes_for,
     train_metric,
@@ -131,6 +134,52 @@ def test_tiny_training_lowers_the_loss_and_is_reproducible(scenes):
     network, history = train_metric(config, scenes[:4], scenes[4:])
     assert history["train_rmse"][-1] < history["train_rmse"][0]
     again, _ = train_metric(config, scenes[:4], scenes[4:])
+    for a, b in zip(network.state_dict().values(), again.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_one_example_per_scene_draws_as_make_example(scenes):
+    scene = evidence_scene(scenes[0], 0.08)
+    a = make_example(scene, np.random.default_rng(5))
+    (b,) = make_examples(scene, np.random.default_rng(5), 1)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[2] == b[2] and a[4] == b[4]
+    assert np.array_equal(a[3], b[3])
+
+
+def test_plans_of_one_scene_share_its_augmented_maps(scenes):
+    scene = evidence_scene(scenes[1], 0.08)
+    examples = make_examples(scene, np.random.default_rng(2), 4)
+    assert len(examples) == 4 and all(e[0] is examples[0][0] for e in examples)
+    assert all(e[1].shape == examples[0][0].shape[1:] for e in examples)
+    assert len({float(e[1].sum()) for e in examples}) > 1  # different plans
+    density, index, target = _batch(examples, plans_per_scene=4)
+    assert density.shape[0] == 1 and index.shape[0] == target.shape[0] == 4
+
+
+def test_shared_evidence_features_give_the_loss_of_repeated_maps(scenes):
+    """E computed once per scene and repeated for its plans = E of each plan's own copy of the maps."""
+    torch.manual_seed(0)
+    network = RoomMetricNetwork(width=8).train()
+    config = MetricTrainConfig(width=8)
+    rng = np.random.default_rng(4)
+    examples = [e for scene in scenes[:2] for e in make_examples(evidence_scene(scene, 0.08), rng, 3)]
+    shared, index, target = _batch(examples, plans_per_scene=3)
+    repeated, index_again, _ = _batch(examples)
+    assert shared.shape[0] == 2 and repeated.shape[0] == 6 and torch.equal(index, index_again)
+    rmse_a, loss_a = room_loss(network, shared, index, target, examples, config, plans_per_scene=3)
+    rmse_b, loss_b = room_loss(network, repeated, index, target, examples, config)
+    assert torch.allclose(rmse_a, rmse_b, atol=1e-5) and torch.allclose(loss_a, loss_b, atol=1e-5)
+
+
+@pytest.mark.parametrize("plans_per_scene", [1, 3])
+def test_tiny_training_with_plans_per_scene_is_reproducible(scenes, plans_per_scene):
+    config = MetricTrainConfig(
+        steps=3, batch_size=6, plans_per_scene=plans_per_scene, width=8, val_every=3, val_plans_per_scene=2
+    )
+    config.ranking_plans_per_scene = 3
+    network, history = train_metric(config, scenes[:3], scenes[3:])
+    again, _ = train_metric(config, scenes[:3], scenes[3:])
+    assert np.isfinite(history["final"]["rmse"])
     for a, b in zip(network.state_dict().values(), again.state_dict().values(), strict=True):
         assert torch.equal(a, b)
 
