@@ -178,7 +178,8 @@ def _storey(spec: PlanSpec, family: str, rng: np.random.Generator, footprint, re
 
 def _footprint(spec: PlanSpec, family: str, n_rooms: int, rng: np.random.Generator, real_data) -> Polygon:
     area = n_rooms * float(rng.uniform(*spec.room_m2))
-    if real_data is not None and rng.random() < spec.real_footprint:
+    real = rng.random() < spec.real_footprint  # drawn with or without the real data: same scenes on every machine
+    if real and real_data is not None:
         outline = shapes.real_footprint(rng, real_data / "room_shapes" / "matterport_layout_trainval.zip", area)
         if outline is not None and not shapes.is_thin(outline, 2.5):
             return outline
