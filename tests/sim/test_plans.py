@@ -41,8 +41,6 @@ def test_plans_are_deterministic_and_differ_between_scenes() -> None:
     assert [r.polygon.wkt for r in first.rooms] != [r.polygon.wkt for r in other.rooms]
 
 
-
-
 @pytest.mark.parametrize("preset", ["s3d-like", "rings", "nonmanhattan"])
 def test_generated_plans_do_not_depend_on_whether_the_real_data_is_there(preset: str, tmp_path) -> None:
     """A machine without ../shared/real_data must simulate the same scenes (the benches and tests pick scenes by
@@ -53,6 +51,8 @@ def test_generated_plans_do_not_depend_on_whether_the_real_data_is_there(preset:
         without = generate_building(spec, scene_rng(preset, 0, index, 0), real_data=None)
         with_folder = generate_building(spec, scene_rng(preset, 0, index, 0), real_data=tmp_path)
         assert [r.wkt for r in without.storeys[0].rooms] == [r.wkt for r in with_folder.storeys[0].rooms]
+
+
 @pytest.mark.parametrize("preset", GENERATED)
 def test_rooms_counts_areas_and_no_overlap(preset: str) -> None:
     spec = get_preset(preset).plan
