@@ -180,12 +180,10 @@ def slanted_angles(
         apart = np.ones(90, bool)
         for f in found:
             apart &= np.abs((degrees - f + 45.0) % 90.0 - 45.0) >= min_apart_deg
-        if not apart.any():
+        peak = int(np.argmax(np.where(apart, smooth, -1.0)))
+        if not apart[peak] or smooth[peak] < min_share * total:
             break
-        peak = float(degrees[np.argmax(np.where(apart, smooth, -1.0))])
-        if smooth[int(peak)] < min_share * total:
-            break
-        estimate = _refine(quad, weights, peak, window_deg, 4)
+        estimate = _refine(quad, weights, float(degrees[peak]), window_deg, 4)
         found.append(estimate)
         out.append(float(np.radians(estimate)))
     return out
