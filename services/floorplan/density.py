@@ -256,6 +256,29 @@ def _z_bounds(points: PointSource) -> tuple[float, float]:
     return lo, hi
 
 
+def sampling_rate(counts: np.ndarray) -> float:
+    """Points per occupied pixel of a map's ``counts`` (H, W), as a Poisson rate lambda: the one whose share
+    of single-point pixels among the occupied ones, lambda / (e^lambda - 1), is the map's. Robust to the dense
+    pixels under a scanner station, unlike the mean; ``inf`` when no pixel holds a single point, 0 when none is
+    occupied."""
+    occupied = counts[counts > 0]
+    if occupied.size == 0:
+        return 0.0
+    single = float(np.mean(occupied == 1))
+    if single <= 0.0:
+        return math.inf
+    if single >= 1.0:
+        return 1e-3
+    lo, hi = 1e-3, 50.0
+    for _ in range(60):  # lambda / (e^lambda - 1) falls monotonically from 1 at 0
+        mid = 0.5 * (lo + hi)
+        if mid / math.expm1(mid) > single:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
 def normalise(counts: np.ndarray, percentile: float | None = DEFAULT_PERCENTILE) -> np.ndarray:
     """Counts (H, W) -> float32 in [0, 1]: divided by the maximum or by a percentile of non-empty pixels, clipped."""
     nonzero = counts[counts > 0]

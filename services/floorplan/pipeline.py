@@ -26,8 +26,11 @@ image input) is one level and a plan without ``level``.
 
 Resolution: ``resolution_m`` metres per pixel; None frames scenes whose longer side is at most
 ``SMALL_SCENE_M`` (14 m) in the paper's 256 x 256 map, larger ones at ``DEFAULT_RESOLUTION_M``
-(0.05 m/px), so large floors give larger maps. Image inputs keep their own pixels (resolution from
-``map.yaml``, else ``resolution_m``, else 0.05 m/px).
+(0.05 m/px), so large floors give larger maps. A sparse scan gets a coarser map than that: when its
+points per occupied pixel (``density.sampling_rate``) are below ``SPARSE_RATE``, the pixel grows until they
+would reach ``TARGET_RATE`` (floors gain points with the pixel's area), at most ``MAX_COARSENING`` times;
+otherwise its walls break into dots and the floor far from the stations into specks. Image inputs keep
+their own pixels (resolution from ``map.yaml``, else ``resolution_m``, else 0.05 m/px).
 
 Time budget: ``seconds`` is the wall-clock budget of the whole ``run_floorplan`` call, reading the
 input included: a deadline fixed when the call starts. The stages before the search (input, evidence,
@@ -53,7 +56,7 @@ from services.device import default_device
 from services.engine.mcts import SearchConfig, SearchResult, mcts
 from services.errors import Cancelled, InputError
 from services.floorplan.classical import ClassicalConfig, classical_rooms, partition_name
-from services.floorplan.density import DensityMap, density_map, points_bounds
+from services.floorplan.density import DensityMap, density_map, points_bounds, sampling_rate
 from services.floorplan.evidence import Evidence, compute_evidence, upper_band, vertical_extent
 from services.floorplan.game import SubGame, fit_proposals, objective_for, split_games
 from services.floorplan.levels import HeightHistogram, Storey, building_storeys, storey_mask
@@ -71,6 +74,10 @@ METHODS = ("classical", "dp", "mcts", "full")
 SMALL_SCENE_M = 14.0
 DEFAULT_RESOLUTION_M = 0.05
 PAPER_SIZE = 256
+#: Sparse scans (points per occupied pixel, ``density.sampling_rate``, below SPARSE_RATE) get coarser maps.
+SPARSE_RATE = 1.5
+TARGET_RATE = 2.2
+MAX_COARSENING = 2.0
 #: Largest share of the search's time the warm start (``fit_proposals``) may take.
 FIT_SHARE = 0.2
 #: The search gets at least this share of its storey's budget, even when earlier stages spent it all.
@@ -223,8 +230,26 @@ def _points_map(xyz: np.ndarray, options: FloorplanOptions) -> DensityMap:
         return density_map(xyz, resolution_m=options.resolution_m)
     xmin, ymin, xmax, ymax = points_bounds(xyz)
     if max(xmax - xmin, ymax - ymin) <= SMALL_SCENE_M:
-        return density_map(xyz, size=PAPER_SIZE)
-    return density_map(xyz, resolution_m=DEFAULT_RESOLUTION_M)
+        dmap = density_map(xyz, size=PAPER_SIZE)
+    else:
+        dmap = density_map(xyz, resolution_m=DEFAULT_RESOLUTION_M)
+    coarsening = coarsening_for(sampling_rate(dmap.counts))
+    if coarsening == 1.0:
+        return dmap
+    return density_map(xyz, resolution_m=dmap.transform.metres_per_pixel * coarsening)
+
+
+def coarsening_for(rate: float) -> float:
+    """How many times larger the pixel of a map with ``rate`` points per occupied pixel should be: 1 unless
+    the map is sparse (``rate`` < ``SPARSE_RATE``), else enough for the rate to reach ``TARGET_RATE`` (it
+    grows with the pixel's area), at most ``MAX_COARSENING``.
+
+    Measured per scene on ray-cast and surface-sampled scans thinned to 10-50% (classical pipeline, room F1):
+    below a rate of 1.2 coarsening gained 0.10 on average (14 scenes up, 1 down), between 1.2 and 2.2 it was
+    a toss-up (8 up, 8 down)."""
+    if not rate > 0 or rate >= SPARSE_RATE:
+        return 1.0
+    return min(math.sqrt(TARGET_RATE / rate), MAX_COARSENING)
 
 
 StoreyPoints = tuple[Storey | None, np.ndarray, np.ndarray, np.ndarray]

@@ -30,6 +30,12 @@ PRESETS: dict[str, Preset] = {
             ScanSpec(vary=0.5),
         ),
         Preset(
+            "s3d-sparse",
+            "the s3d-like apartments scanned with about a tenth of the points (30-50 k a storey): a sparse scanner",
+            PlanSpec(families=(("apartment", 0.85), ("office", 0.15)), rooms=(3, 15)),
+            ScanSpec(points=(30_000, 50_000), vary=0.5),
+        ),
+        Preset(
             "nonmanhattan",
             "walls at 30-60 degrees (at least one slanted wall per plan), half the floors rotated arbitrarily",
             PlanSpec(families=(("nonmanhattan", 1.0),), rooms=(3, 15), rotate=0.5),

@@ -13,11 +13,17 @@ from cli.main import main
 from services.errors import InputError
 from services.eval.floorplan import evaluate_plan
 from services.floorplan.classical import classical_rooms
-from services.floorplan.density import density_map, points_bounds
+from services.floorplan.density import density_map, points_bounds, sampling_rate
 from services.floorplan.evidence import compute_evidence, upper_band, vertical_extent
 from services.floorplan.levels import building_storeys, detect_storeys, floor_and_ceiling, storey_mask
 from services.floorplan.metric import ClassicalMetric
-from services.floorplan.pipeline import SMALL_SCENE_M, FloorplanOptions, render_preview, run_floorplan
+from services.floorplan.pipeline import (
+    SMALL_SCENE_M,
+    FloorplanOptions,
+    coarsening_for,
+    render_preview,
+    run_floorplan,
+)
 from services.floorplan.postprocess import postprocess
 from services.io.geojson import geojson_to_plan, plan_to_geojson
 from services.sim.scan import ScanSpec
@@ -58,8 +64,14 @@ def test_each_level_is_mapped_from_its_own_storey_points(building) -> None:
         pts = scene.points[inside].astype(np.float64)
         xmin, ymin, xmax, ymax = points_bounds(pts)
         small = max(xmax - xmin, ymax - ymin) <= SMALL_SCENE_M  # the pipeline's framing rule
-        expected = (density_map(pts, size=256) if small else density_map(pts, resolution_m=0.05)).transform
-        assert level.density.transform == expected
+        framed = density_map(pts, size=256) if small else density_map(pts, resolution_m=0.05)
+        coarsening = coarsening_for(sampling_rate(framed.counts))  # sparse storeys get coarser maps
+        expected = (
+            framed
+            if coarsening == 1.0
+            else density_map(pts, resolution_m=framed.transform.metres_per_pixel * coarsening)
+        )
+        assert level.density.transform == expected.transform
     assert result.density is result.levels[0].density
 
 
