@@ -1,6 +1,7 @@
 """Benchmark of the learned parts: held-out scores, inference time, and the classical stand-ins.
 
     .venv/bin/python bench/models.py [--scenes 12] [--seed 7000000] [--threads 1] [--segmenter-only | --metric-only]
+        [--metric-weights PATH]
 
 Metric network: RMSE / Spearman of predicted vs true IoU on fresh simulated scenes, the share of
 perturbed plans the ground-truth plan beats, ms per call (forward, and forward + backward w.r.t. F).
@@ -52,10 +53,11 @@ def time_ms(fn, repeats: int = 20) -> float:
     return (time.perf_counter() - start) / repeats * 1000
 
 
-def bench_metric(scenes: list[Scene]) -> dict:
-    """Held-out scores of the shipped metric network on ``scenes`` as it sees them (``scenes_for``: an
-    evidence network gets the scans as the pipeline loads them, at its working resolution)."""
-    network = load_metric_network("cpu")
+def bench_metric(scenes: list[Scene], weights: Path | None = None) -> dict:
+    """Held-out scores of the metric network (the shipped one unless ``weights`` names another file) on ``scenes``
+    as it sees them (``scenes_for``: an evidence network gets the scans as the pipeline loads them, at its
+    working resolution)."""
+    network = load_metric_network("cpu", path=weights)
     scenes = scenes_for(network, scenes)
     scores = evaluate(network, validation_set(scenes, 8, 11), ranking_set(scenes, 16, 12))
     scores["inputs"] = "evidence" if network.evidence_channels > 1 else "density"
@@ -198,13 +200,14 @@ def main() -> int:
     parser.add_argument("--furnitures", action="store_true", help="also the real maps with furniture drawn in")
     parser.add_argument("--segmenter-only", action="store_true", help="only the segmenter's proposal scores")
     parser.add_argument("--metric-only", action="store_true", help="only the metric network's scores")
+    parser.add_argument("--metric-weights", type=Path, default=None, help="metric weights file (default: shipped)")
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "models.json")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     scenes = simulated_scenes(args.preset, args.scenes, seed=args.seed)
     results: dict = {"preset": args.preset, "scenes": args.scenes, "seed": args.seed}
     if not args.segmenter_only:
-        results["metric"] = bench_metric(scenes)
+        results["metric"] = bench_metric(scenes, args.metric_weights)
         print("metric", json.dumps(results["metric"]), flush=True)
     if not args.metric_only:
         bench_segmenters(args, scenes, results)

@@ -158,6 +158,9 @@ class RoomMetricNetwork(nn.Module):
       a ring just outside it, P's scene average and the room's log area -> MLP -> q_i, the room's matched IoU,
       and e_i, whether it is a room of the plan (F sums overlapping rooms: an overlap strip decodes as another
       index, which is no room);
+    - ``interior_pool`` (the shipped weights): also P averaged and max-pooled on the room's interior (its mask
+      eroded by one feature cell, away from its own outline) and averaged on its border band (mask - interior):
+      a wall crossing the interior marks rooms merged across it, a border without a wall a room split off;
     - a counting head on P (softplus density, summed over the map) predicts the ground-truth rooms the plan
       leaves unmatched, u = max(0, #gt - R);
     - f = sum_i q_i e_i / (sum_i e_i + u) in [0, 1], as the target sum of matched IoUs / max(#gt, R).
@@ -167,11 +170,18 @@ class RoomMetricNetwork(nn.Module):
 
     arch = "rooms"
 
-    def __init__(self, width: int = 16, evidence_channels: int = 4, metres_per_pixel: float | None = None) -> None:
+    def __init__(
+        self,
+        width: int = 16,
+        evidence_channels: int = 4,
+        metres_per_pixel: float | None = None,
+        interior_pool: bool = False,
+    ) -> None:
         super().__init__()
         self.width = width
         self.evidence_channels = evidence_channels
         self.metres_per_pixel = metres_per_pixel
+        self.interior_pool = interior_pool
         w, d = width, 2 * width
         chans = [evidence_channels, w, 2 * w, 4 * w, 4 * w, 4 * w]
         self.encoder = nn.ModuleList([_block(a, b) for a, b in zip(chans[:-1], chans[1:], strict=True)])
@@ -180,7 +190,7 @@ class RoomMetricNetwork(nn.Module):
         nn.init.constant_(self.count.bias, -8.0)
         self.plan = nn.Sequential(_conv(d + 2, d), _conv(d, d, 2), _conv(d, d, 4))
         self.room_head = nn.Sequential(
-            nn.Linear(4 * d + 1, 2 * d),
+            nn.Linear((7 if interior_pool else 4) * d + 1, 2 * d),
             nn.ReLU(inplace=True),
             nn.Linear(2 * d, d),
             nn.ReLU(inplace=True),
@@ -240,7 +250,16 @@ class RoomMetricNetwork(nn.Module):
             peak = (small * pb[None]).flatten(2).amax(2)
             around = (ring * pb[None]).flatten(2).sum(2) / (ring.flatten(2).sum(2) + 1e-3)
             scene = pb.mean(dim=(1, 2)).expand(len(masks), -1)
-            x = torch.cat([inside, peak, around, scene, torch.log1p(area)[:, None] / 8.0], dim=1)
+            pooled = [inside, peak, around, scene]
+            if self.interior_pool:
+                interior = -nnf.max_pool2d(-small, 3, stride=1, padding=1)
+                border = small - interior
+                pooled += [
+                    (interior * pb[None]).flatten(2).sum(2) / (interior.flatten(2).sum(2) + 1e-3),
+                    (interior * pb[None]).flatten(2).amax(2),
+                    (border * pb[None]).flatten(2).sum(2) / (border.flatten(2).sum(2) + 1e-3),
+                ]
+            x = torch.cat([*pooled, torch.log1p(area)[:, None] / 8.0], dim=1)
             q, e = torch.sigmoid(self.room_head(x)).unbind(1)
             denominator = unmatched + e.sum()
             scores.append((q * e).sum() / (denominator + 1e-3))

@@ -67,6 +67,7 @@ class MetricTrainConfig:
     arch: str = "rooms"  # "rooms": models.metric.RoomMetricNetwork; "global": MetricNetwork (global pooling)
     room_weight: float = 1.0  # rooms arch: weight of the per-room RMSE (q_i against the matched IoU)
     count_weight: float = 0.3  # rooms arch: weight of the log error of the predicted max(#gt, #rooms)
+    interior_pool: bool = True  # rooms arch: also pool P on each room's interior and border band (merged / split)
     metres_per_pixel: float = WORK_MPP
     out: Path = field(default_factory=lambda: WEIGHTS)
 
@@ -306,7 +307,8 @@ def train_metric(
     if config.inputs == "evidence":
         train = [s if isinstance(s, EvidenceScene) else evidence_scene(s, config.metres_per_pixel) for s in train]
         val = [s if isinstance(s, EvidenceScene) else evidence_scene(s, config.metres_per_pixel) for s in val]
-        network = ARCHS[config.arch](config.width, EVIDENCE_CHANNELS, config.metres_per_pixel)
+        extra = {"interior_pool": config.interior_pool} if config.arch == "rooms" else {}
+        network = ARCHS[config.arch](config.width, EVIDENCE_CHANNELS, config.metres_per_pixel, **extra)
     elif config.inputs == "density":
         network = MetricNetwork(width=config.width)
     else:
@@ -363,6 +365,7 @@ def save_metric(network: MetricNetwork, history: dict, path: Path) -> None:
             "width": network.width,
             "evidence_channels": network.evidence_channels,
             "metres_per_pixel": network.metres_per_pixel,
+            **({"interior_pool": True} if getattr(network, "interior_pool", False) else {}),
         },
         "state_dict": network.state_dict(),
         "final": history.get("final", {}),

@@ -78,10 +78,11 @@ def test_room_masks_decode_each_room_of_the_index_image(scenes):
         assert torch.equal(decoded[row] > 0.5, torch.from_numpy(mask))
 
 
-def test_room_network_ignores_the_room_order(scenes):
+@pytest.mark.parametrize("interior_pool", [False, True])
+def test_room_network_ignores_the_room_order(scenes, interior_pool):
     scene = evidence_scene(scenes[0], 0.08)
     torch.manual_seed(0)
-    network = RoomMetricNetwork(width=8).eval()
+    network = RoomMetricNetwork(width=8, interior_pool=interior_pool).eval()
     masks = data.plan_masks(scene.rooms_px, scene.density.shape[1:])
     maps = torch.from_numpy(scene.density)[None]
     outs = [
@@ -206,6 +207,25 @@ def test_old_density_checkpoints_still_load(tmp_path, scenes):
     assert torch.equal(loaded(density, index), network.eval()(density, index))
 
 
+def test_interior_pooling_is_saved_with_the_weights_and_older_room_checkpoints_load_without_it(tmp_path, scenes):
+    scene = evidence_scene(scenes[1], 0.08)
+    maps = torch.from_numpy(scene.density)[None]
+    masks = data.plan_masks(scene.rooms_px, scene.density.shape[1:])
+    index = torch.from_numpy(data.index_image(masks, np.random.default_rng(0)))[None, None]
+    torch.manual_seed(0)
+    pooled = RoomMetricNetwork(width=8, evidence_channels=4, metres_per_pixel=0.08, interior_pool=True).eval()
+    save_metric(pooled, {}, tmp_path / "pooled.pt")
+    loaded = load_metric_network("cpu", path=tmp_path / "pooled.pt")
+    assert loaded.interior_pool and torch.equal(loaded(maps, index), pooled(maps, index))
+    plain = RoomMetricNetwork(width=8, evidence_channels=4, metres_per_pixel=0.08).eval()
+    config = {"arch": "rooms", "width": 8, "evidence_channels": 4, "metres_per_pixel": 0.08}
+    torch.save({"kind": "metric", "config": config, "state_dict": plain.state_dict()}, tmp_path / "older.pt")
+    older = load_metric_network("cpu", path=tmp_path / "older.pt")
+    assert not older.interior_pool and torch.equal(older(maps, index), plain(maps, index))
+    with pytest.raises(RuntimeError):  # the interior and border features widen the room head's input
+        plain.load_state_dict(pooled.state_dict())
+
+
 def test_evidence_network_wants_its_channels():
     network = MetricNetwork(width=8, evidence_channels=4, metres_per_pixel=0.08).eval()
     with pytest.raises(InputError, match="EvidenceMetric"):
@@ -237,7 +257,7 @@ def test_tiny_evidence_training_saves_a_loadable_evidence_network(tmp_path, scen
     network, history = train_metric(config, scenes[:3], scenes[3:])
     save_metric(network, history, tmp_path / "metric.pt")
     loaded = load_metric_network("cpu", path=tmp_path / "metric.pt")
-    assert isinstance(loaded, RoomMetricNetwork)
+    assert isinstance(loaded, RoomMetricNetwork) and loaded.interior_pool
     assert (loaded.evidence_channels, loaded.metres_per_pixel) == (4, 0.08)
     assert np.isfinite(history["final"]["rmse"])
 
