@@ -105,7 +105,8 @@ class FloorplanOptions:
     ``map_yaml``: a ROS map.yaml for an image input; ``input_kind``: force "pointcloud", "density"
     or "occupancy"; ``segmenter``/``metric``: learned replacements of the classical ones;
     ``device``: torch device; ``regularise_deg``: snap room edges within this many degrees of the
-    dominant wall directions (post-processing, ``regularise.py``; 0: off); ``threads``: torch
+    dominant wall directions (post-processing, ``regularise.py``; 0: off; 20 gave full 1.8 angle F1 points
+    more than 8 on s3d-plans, 0.3-1.6 on the other presets, rooms unchanged); ``threads``: torch
     intra-op threads during the run (the search works on small tensors: more threads only add
     synchronisation, and on a busy machine they thrash: one s3d-like scene took 5.8 s at 1 thread,
     244 s at 2 beside another job).
@@ -129,7 +130,7 @@ class FloorplanOptions:
     fit_steps: int = 5
     min_group_iterations: int = 8
     swap_neighbours: bool = True
-    regularise_deg: float = 8.0
+    regularise_deg: float = 20.0
     threads: int = 1
     segmenter: Segmenter | None = None
     metric: SceneMetric | None = None

@@ -34,7 +34,7 @@ class PostprocessConfig:
     min_room_m2: float = 0.4
     min_hole_m2: float = 0.25
     min_thickness_m: float = 1.0
-    regularise_deg: float = 8.0
+    regularise_deg: float = 20.0
     chamfer_m: float = 0.4
     complete: bool = True
 

@@ -1,7 +1,8 @@
 """Snap room outlines to the building's two dominant wall directions (a post-processing step).
 
 Douglas-Peucker on a raster contour and gradient refinement leave edges a degree or two off the
-walls they follow; a corner between two such edges is then a few degrees off too. Each edge
+walls they follow, and the short edge of a small jog or a staircase contour (a wall at an angle to the
+pixel grid) tens of degrees; a corner between two such edges is then off too. Each edge
 within ``tolerance_deg`` of a dominant direction (``evidence.dominant_angle``: theta and
 theta + 90 degrees) is turned onto it about its midpoint. Other edges (slanted walls) take the
 direction of the wall they lie on when a wall mask is given and the wall supports them

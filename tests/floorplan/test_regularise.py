@@ -70,3 +70,16 @@ def test_corner_cut_off_by_a_thick_wall_comes_back() -> None:
     assert len(regularise_ring(ring, theta=0.0)) == 4  # off by default
     step = np.array([[0, 0], [100, 0], [100, 40], [60, 40], [60, 46], [0, 46]], float)
     assert len(regularise_ring(step, theta=0.0, chamfer_px=8.0)) == 6  # a step between parallel walls stays
+
+
+def test_the_pipeline_default_squares_a_jog_drawn_as_a_slanted_short_edge() -> None:
+    """Douglas-Peucker on a staircase contour draws a small jog's step 15 degrees off; the pipeline's default
+    tolerance squares it (8 degrees, the earlier default, left a 75 / 105 degree pair of corners)."""
+    from services.floorplan.pipeline import FloorplanOptions
+
+    step = math.tan(math.radians(15.0)) * 12  # the jog's 12 px step, drawn 15 degrees off the vertical
+    ring = np.array([[0, 0], [100, 0], [100, 40], [60, 40], [60 - step, 52], [0, 52]], float)
+    squared = regularise_ring(ring, theta=0.0, tolerance_deg=FloorplanOptions().regularise_deg)
+    np.testing.assert_allclose(np.abs(_turns_deg(squared)), 90.0, atol=1e-6)
+    kept = regularise_ring(ring, theta=0.0, tolerance_deg=8.0)
+    assert np.abs(np.abs(_turns_deg(kept)) - 90.0).max() > 10.0
