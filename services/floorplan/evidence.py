@@ -198,15 +198,17 @@ def line_kernel(length_px: float, angle: float) -> np.ndarray:
     return kernel
 
 
-def join_dotted_walls(wall: np.ndarray, gap_px: float, min_run_px: float, theta: float) -> np.ndarray:
+def join_dotted_walls(
+    wall: np.ndarray, gap_px: float, min_run_px: float, theta: float, slanted: Sequence[float] = ()
+) -> np.ndarray:
     """``wall`` (H, W) bool with gaps of up to ``gap_px`` closed along the directions ``theta`` and
-    ``theta + pi/2``, where the closed line is a straight run of at least ``min_run_px``: walls far from
-    every station are sampled as dotted lines. Closing along the wall joins the dots without growing the
-    wall sideways or closing doors wider than the gap; the run test keeps the stair steps of slanted
-    walls and clutter as they were."""
+    ``theta + pi/2`` (and those of ``slanted``, modulo 90 degrees, radians), where the closed line is a straight
+    run of at least ``min_run_px``: walls far from every station are sampled as dotted lines. Closing along
+    the wall joins the dots without growing the wall sideways or closing doors wider than the gap; the run
+    test keeps the stair steps of walls in other directions and clutter as they were."""
     src = wall.astype(np.uint8)
     joined = wall.copy()
-    for angle in (theta, theta + np.pi / 2):
+    for angle in [a + quarter for a in (theta, *slanted) for quarter in (0.0, np.pi / 2)]:
         closed = cv2.morphologyEx(src, cv2.MORPH_CLOSE, line_kernel(gap_px, angle))
         joined |= cv2.morphologyEx(closed, cv2.MORPH_OPEN, line_kernel(min_run_px, angle)) > 0
     return joined
@@ -474,7 +476,8 @@ def compute_evidence(
     structural = long_walls(wall, config.structural_wall_m / mpp)
     direction = dominant_angle(structural)
     if config.dotted_gap_m > 0 and known_free is None:  # occupancy maps draw walls as solid lines
-        joined = join_dotted_walls(wall, config.dotted_gap_m / mpp, config.min_wall_run_m / mpp, direction)
+        slanted = slanted_angles(structural, direction, config.slanted_share) if config.slanted_share > 0 else []
+        joined = join_dotted_walls(wall, config.dotted_gap_m / mpp, config.min_wall_run_m / mpp, direction, slanted)
         free &= ~joined
         wall = joined
         structural = long_walls(wall, config.structural_wall_m / mpp)

@@ -226,6 +226,21 @@ def test_dotted_walls_are_joined_along_the_walls_only() -> None:
     assert (joined[56:] == wall[56:]).all()  # a slanted wall is left as it was
 
 
+def test_a_dotted_wall_in_a_slanted_direction_is_joined_along_it() -> None:
+    """A slanted wall far from the stations is dotted like any other: joined along its own direction when the
+    walls have one, and left as it was by the dominant pair alone."""
+    wall = np.zeros((120, 120), bool)
+    wall[60, 70:115] = True  # a wall along the dominant direction
+    rr = np.arange(10, 110)
+    dotted = rr[(rr // 4) % 2 == 0]  # a 45-degree wall sampled in 4 px dashes with 4 px gaps
+    wall[dotted, dotted] = True
+    span = np.arange(dotted[0], dotted[-1] + 1)
+    joined = join_dotted_walls(wall, gap_px=6, min_run_px=12, theta=0.0, slanted=[np.pi / 4])
+    assert joined[span, span].all()
+    assert (join_dotted_walls(wall, gap_px=6, min_run_px=12, theta=0.0)[span, span] == wall[span, span]).all()
+    assert not joined[span[:-1] + 1, span[:-1]].any()  # not grown sideways
+
+
 def test_upper_band_sits_above_furniture_and_below_the_ceiling() -> None:
     lo, hi = upper_band(0.0, 2.7)
     assert lo == pytest.approx(2.25) and hi == pytest.approx(2.6)
