@@ -229,15 +229,16 @@ def _points_map(xyz: np.ndarray, options: FloorplanOptions) -> DensityMap:
     """The density map of (N, 3) points framed on them (resolution rules in the module doc)."""
     if options.resolution_m is not None:
         return density_map(xyz, resolution_m=options.resolution_m)
-    xmin, ymin, xmax, ymax = points_bounds(xyz)
+    bounds = points_bounds(xyz)
+    xmin, ymin, xmax, ymax = bounds
     if max(xmax - xmin, ymax - ymin) <= SMALL_SCENE_M:
-        dmap = density_map(xyz, size=PAPER_SIZE)
+        dmap = density_map(xyz, size=PAPER_SIZE, bounds=bounds)
     else:
-        dmap = density_map(xyz, resolution_m=DEFAULT_RESOLUTION_M)
+        dmap = density_map(xyz, resolution_m=DEFAULT_RESOLUTION_M, bounds=bounds)
     coarsening = coarsening_for(sampling_rate(dmap.counts))
     if coarsening == 1.0:
         return dmap
-    return density_map(xyz, resolution_m=dmap.transform.metres_per_pixel * coarsening)
+    return density_map(xyz, resolution_m=dmap.transform.metres_per_pixel * coarsening, bounds=bounds)
 
 
 def coarsening_for(rate: float) -> float:
@@ -245,9 +246,9 @@ def coarsening_for(rate: float) -> float:
     the map is sparse (``rate`` < ``SPARSE_RATE``), else enough for the rate to reach ``TARGET_RATE`` (it
     grows with the pixel's area), at most ``MAX_COARSENING``.
 
-    Measured per scene on ray-cast and surface-sampled scans thinned to 10-50% (classical pipeline, room F1):
-    below a rate of 1.2 coarsening gained 0.10 on average (14 scenes up, 1 down), between 1.2 and 2.2 it was
-    a toss-up (8 up, 8 down)."""
+    Measured per scene on ray-cast and surface-sampled scans, some thinned to 10-50% (classical pipeline, room
+    F1): at rates below 1.2 coarsening gained 0.10 on average (14 scenes up, 1 down), at 1.2-1.5 little (5 up,
+    3 down), at 1.5-2.2 nothing (3 up, 5 down)."""
     if not rate > 0 or rate >= SPARSE_RATE:
         return 1.0
     return min(math.sqrt(TARGET_RATE / rate), MAX_COARSENING)
