@@ -189,6 +189,12 @@ def slanted_angles(
     return out
 
 
+def wall_directions(theta: float, slanted: Sequence[float] = ()) -> list[float]:
+    """The line directions (radians) of walls along ``theta`` and each of ``slanted`` (modulo 90 degrees): each
+    direction and its perpendicular."""
+    return [a + quarter for a in (theta, *slanted) for quarter in (0.0, np.pi / 2)]
+
+
 def line_kernel(length_px: float, angle: float) -> np.ndarray:
     """A one-pixel line of ``length_px`` through the centre of a square kernel, at ``angle`` (radians)."""
     half = max(1, int(round(length_px / 2)))
@@ -208,7 +214,7 @@ def join_dotted_walls(
     test keeps the stair steps of walls in other directions and clutter as they were."""
     src = wall.astype(np.uint8)
     joined = wall.copy()
-    for angle in [a + quarter for a in (theta, *slanted) for quarter in (0.0, np.pi / 2)]:
+    for angle in wall_directions(theta, slanted):
         closed = cv2.morphologyEx(src, cv2.MORPH_CLOSE, line_kernel(gap_px, angle))
         joined |= cv2.morphologyEx(closed, cv2.MORPH_OPEN, line_kernel(min_run_px, angle)) > 0
     return joined
@@ -337,7 +343,7 @@ def bridge_openings(
     h, w = wall.shape
     size = int(np.ceil(np.hypot(h, w))) + 2
     bridged = np.zeros(wall.shape, bool)
-    for angle in [a + quarter for a in (theta, *slanted) for quarter in (0.0, np.pi / 2)]:
+    for angle in wall_directions(theta, slanted):
         # Rotate the direction onto the rows, bridge row gaps, rotate back (nearest neighbour).
         forward = cv2.getRotationMatrix2D((w / 2, h / 2), np.degrees(angle), 1.0)
         forward[:, 2] += (size - w) / 2, (size - h) / 2

@@ -16,7 +16,8 @@ Library API (metres everywhere; z up; ground-truth rooms are interior free space
   points=(40_000, 60_000))`` for fast training data.
 - ``write_dataset(preset, count, seed, out_dir, *, density=False, workers=1) -> dict``: files
   ``scene_XXXXX.ply`` / ``.geojson`` (/ ``_density.npy``) and ``index.json``.
-- ``PRESETS`` / ``get_preset(name)``: s3d-like, nonmanhattan, hard, large, rings, two-storey,
+- ``PRESETS`` / ``get_preset(name)``: s3d-like, s3d-sparse (a tenth of the points), nonmanhattan, hard, large,
+  rings, two-storey,
   s3d-plans (real Structured3D test plans), s3d-surface (the same plans, surface-sampled: a second scan
   model), real-shapes (real Matterport3D outlines); the last three raise InputError when
   ``../shared/real_data`` is absent.
