@@ -37,6 +37,7 @@ class Scene:
     free: np.ndarray | None = None  # known free space (occupancy maps)
     wall_extent: np.ndarray | None = None  # vertical extent of the points (point clouds, see ``compute_evidence``)
     upper_extent: np.ndarray | None = None  # the same for the storey's top band
+    slab_seen: np.ndarray | None = None  # pixels holding floor or ceiling points (point clouds)
     pipeline: Scene | None = None  # the same scene as the pipeline loads it (simulated scenes)
 
     def __post_init__(self) -> None:
@@ -68,6 +69,7 @@ def scene_evidence(scene: Scene):
         scene.free,
         wall_extent=scene.wall_extent,
         upper_extent=scene.upper_extent,
+        slab_seen=scene.slab_seen,
     )
 
 
@@ -102,6 +104,7 @@ def simulated_scene(preset: str, seed: int, index: int, size: int = 256) -> Scen
         name=name + "-pipeline",
         wall_extent=None if level.wall_extent is None else level.wall_extent.astype(np.uint16),
         upper_extent=None if level.upper_extent is None else level.upper_extent.astype(np.uint16),
+        slab_seen=level.slab_seen,
     )
     return Scene(
         density.image.astype(np.float32),
@@ -112,14 +115,17 @@ def simulated_scene(preset: str, seed: int, index: int, size: int = 256) -> Scen
     )
 
 
-CACHE_VERSION = "v2"  # v2: with the pipeline's framing and wall extents
+CACHE_VERSION = "v3"  # v2: with the pipeline's framing and wall extents; v3: and the floor and ceiling seen
+
+
+SIDE_ARRAYS = ("wall_extent", "upper_extent", "slab_seen")
 
 
 def _scene_arrays(scene: Scene, prefix: str) -> dict[str, np.ndarray]:
     out = {f"{prefix}density": scene.density, f"{prefix}mpp": scene.metres_per_pixel, f"{prefix}name": scene.name}
     out[f"{prefix}count"] = len(scene.rooms_px)
     out.update({f"{prefix}room{i}": r for i, r in enumerate(scene.rooms_px)})
-    for key in ("wall_extent", "upper_extent"):
+    for key in SIDE_ARRAYS:
         if getattr(scene, key) is not None:
             out[prefix + key] = getattr(scene, key)
     return out
@@ -127,7 +133,7 @@ def _scene_arrays(scene: Scene, prefix: str) -> dict[str, np.ndarray]:
 
 def _scene_from(f, prefix: str) -> Scene:
     rooms = [f[f"{prefix}room{i}"] for i in range(int(f[f"{prefix}count"]))]
-    extents = {k: f.get(prefix + k) for k in ("wall_extent", "upper_extent")}
+    extents = {k: f.get(prefix + k) for k in SIDE_ARRAYS}
     return Scene(f[f"{prefix}density"], rooms, float(f[f"{prefix}mpp"]), name=str(f[f"{prefix}name"]), **extents)
 
 

@@ -20,6 +20,8 @@ from skimage.morphology import skeletonize
 
 from services.floorplan.transform import PixelTransform
 
+GAP_DIRECTIONS = tuple(np.radians(np.arange(0.0, 180.0, 5.0)))  # line directions searched by ``floor_gaps``
+
 
 @dataclass(frozen=True)
 class EvidenceConfig:
@@ -49,6 +51,8 @@ class EvidenceConfig:
     dotted_gap_m: float = 0.25  # join collinear wall pieces this close along the dominant directions; 0: off
     max_footprint_hole_m2: float = 12.0
     enclose_openings: bool = True  # unscanned floor enclosed by walls and bridged openings is floor
+    floor_gap_m: float = 1.0  # unscanned lines this long between scanned floor are walls (point clouds); 0: off
+    floor_gap_side_m: float = 0.2  # ... with scanned floor this far to either side of the line
 
 
 @dataclass
@@ -202,6 +206,60 @@ def line_kernel(length_px: float, angle: float) -> np.ndarray:
     du, dv = half * np.cos(angle), half * np.sin(angle)
     cv2.line(kernel, (int(round(half - du)), int(round(half - dv))), (int(round(half + du)), int(round(half + dv))), 1)
     return kernel
+
+
+def line_mean(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """The mean of ``image`` (H, W) over the pixels set in ``kernel`` (square, odd side), centred on each pixel,
+    zero outside the image: ``cv2.filter2D`` with the normalised kernel, summed shift by shift (a line kernel has
+    only a side's worth of taps, where filter2D would transform the whole square)."""
+    radius = kernel.shape[0] // 2
+    padded = np.pad(image, radius)
+    h, w = image.shape
+    rows, cols = np.nonzero(kernel)
+    total = np.zeros(image.shape, np.float32)
+    for r, c in zip(rows, cols, strict=True):
+        total += padded[r : r + h, c : c + w]
+    return total / len(rows)
+
+
+def floor_gaps(
+    seen: np.ndarray,
+    length_px: float,
+    side_px: float,
+    directions: Sequence[float],
+    contrast: float = 0.2,
+    min_side: float = 0.45,
+) -> np.ndarray:
+    """(H, W) bool: straight unscanned lines between scanned floor, the shadows of walls whose own points are
+    missing (dark, glass or unscanned wall faces). ``seen`` (H, W) bool: pixels holding floor or ceiling points.
+    A pixel is on such a line where, along one of ``directions`` (radians), the ``length_px`` line through it
+    holds at most ``contrast`` times the share of ``seen`` pixels of the parallel lines ``side_px`` to either
+    side, and these hold at least ``min_side``. Random sampling gaps of sparse floors are not straight, the
+    shadows of furniture are wider than ``2 * side_px``, and an unscanned room has no floor beyond its wall."""
+    occ = seen.astype(np.float32)
+    gaps = np.zeros(occ.shape, bool)
+    offset = max(int(round(side_px)), 2)
+    for angle in directions:
+        along = line_mean(occ, line_kernel(length_px, angle))
+        du, dv = -np.sin(angle) * offset, np.cos(angle) * offset
+        left, right = (
+            cv2.warpAffine(along, np.float32([[1, 0, sign * du], [0, 1, sign * dv]]), along.shape[::-1])
+            for sign in (1.0, -1.0)
+        )
+        side = np.minimum(left, right)
+        line = ((along <= contrast * side) & (side >= min_side)).astype(np.uint8)
+        gaps |= cv2.morphologyEx(line, cv2.MORPH_OPEN, line_kernel(length_px / 2, angle)) > 0
+    return cv2.dilate(gaps.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~seen
+
+
+def touching(mask: np.ndarray, other: np.ndarray, reach_px: int) -> np.ndarray:
+    """The connected components (8-connected) of ``mask`` (H, W) bool within ``reach_px`` of ``other``."""
+    count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    near = cv2.dilate(other.astype(np.uint8), np.ones((2 * reach_px + 1,) * 2, np.uint8)) > 0
+    keep = np.zeros(count, bool)
+    keep[np.unique(labels[near & mask])] = True
+    keep[0] = False
+    return keep[labels]
 
 
 def join_dotted_walls(
@@ -431,6 +489,7 @@ def compute_evidence(
     config: EvidenceConfig = EvidenceConfig(),
     wall_extent: np.ndarray | None = None,
     upper_extent: np.ndarray | None = None,
+    slab_seen: np.ndarray | None = None,
 ) -> Evidence:
     """Evidence from a density map ``image`` (H, W) >= 0 (walls dense).
 
@@ -441,7 +500,9 @@ def compute_evidence(
     footprint comes from ``image``. ``upper_extent`` (H, W), the same for the storey's top band
     (``upper_band``), then decides: walls are those of them that reach the band (furniture is free
     floor, door lintels close doors) unless that drops more than ``1 - upper_min_coverage`` of the
-    long walls. Otherwise walls are the dense pixels of ``image`` (Otsu).
+    long walls. Otherwise walls are the dense pixels of ``image`` (Otsu). ``slab_seen`` (H, W) bool, the
+    pixels holding floor or ceiling points (point clouds), adds the walls whose own points are missing: the
+    straight unscanned lines between scanned floor that touch a wall (``floor_gaps``, ``floor_gap_m``).
     """
     image = np.nan_to_num(np.asarray(image, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
     image = np.clip(image, 0.0, None)
@@ -481,6 +542,12 @@ def compute_evidence(
     density = np.clip(image / max(level, 1e-12), 0.0, 1.0)
     structural = long_walls(wall, config.structural_wall_m / mpp)
     direction = dominant_angle(structural)
+    if config.floor_gap_m > 0 and slab_seen is not None and wall_extent is not None:
+        seen = np.asarray(slab_seen, dtype=bool)
+        gaps = floor_gaps(seen, config.floor_gap_m / mpp, config.floor_gap_side_m / mpp, GAP_DIRECTIONS)
+        gaps = touching(gaps, wall, 2)  # a wall's shadow goes on from the wall's scanned pieces
+        wall = wall | gaps
+        free &= ~gaps
     if config.dotted_gap_m > 0 and known_free is None:  # occupancy maps draw walls as solid lines
         slanted = slanted_angles(structural, direction, config.slanted_share) if config.slanted_share > 0 else []
         joined = join_dotted_walls(wall, config.dotted_gap_m / mpp, config.min_wall_run_m / mpp, direction, slanted)

@@ -221,7 +221,8 @@ def _points_levels(points: np.ndarray, options: FloorplanOptions) -> list[Loaded
         dmap = _points_map(pts, options)
         walls = vertical_extent(inner, dmap.transform, float(inner[:, 2].min())) if len(inner) else None
         top = vertical_extent(upper, dmap.transform, float(upper[:, 2].min())) if len(upper) else None
-        levels.append(LoadedInput(dmap, None, walls, top, storey, time.perf_counter() - t))
+        slabs = dmap.counts > density_map(inner, transform=dmap.transform).counts if len(inner) else None
+        levels.append(LoadedInput(dmap, None, walls, top, storey, time.perf_counter() - t, slabs))
     return levels
 
 
@@ -301,7 +302,8 @@ class LoadedInput:
     """One level of the input. ``density``: the map; ``known_free``: free mask of occupancy maps;
     ``wall_extent``: vertical extent of the storey's points between floor and ceiling,
     ``upper_extent``: of those in its top band (point clouds); ``storey``: its floor and ceiling
-    (None without one); ``seconds``: time spent building the map."""
+    (None without one); ``seconds``: time spent building the map; ``slab_seen``: pixels holding points of
+    the floor or the ceiling (point clouds)."""
 
     density: DensityMap
     known_free: np.ndarray | None = None
@@ -309,6 +311,7 @@ class LoadedInput:
     upper_extent: np.ndarray | None = None
     storey: Storey | None = None
     seconds: float = 0.0
+    slab_seen: np.ndarray | None = None
 
 
 def load_levels(source: Path | str | np.ndarray, options: FloorplanOptions) -> list[LoadedInput]:
@@ -467,6 +470,7 @@ def _run_level(
         loaded.known_free,
         wall_extent=loaded.wall_extent,
         upper_extent=loaded.upper_extent,
+        slab_seen=loaded.slab_seen,
     )
     if options.method == "classical":
         segments, rooms = classical_rooms(evidence)
