@@ -157,19 +157,23 @@ def postprocess(
     if config.complete and wall is not None and theta is not None and cleaned:
         completed = complete_rooms([poly for _, poly in cleaned], wall, theta)
         cleaned = [(i, poly) for (i, _), poly in zip(cleaned, completed, strict=True)]
-    # Overlaps: the lower-scored room gives the shared area up.
+    # Overlaps: the lower-scored room gives the shared area up; one lying wholly inside better rooms is dropped.
     order = sorted(range(len(cleaned)), key=lambda k: -scores[cleaned[k][0]])
+    resolved: list[tuple[int, Polygon | None]] = list(cleaned)
     for rank, k in enumerate(order):
         i, poly = cleaned[k]
         for better in order[:rank]:
-            other = cleaned[better][1]
+            other = resolved[better][1]
+            if poly is None or other is None:
+                continue
             if poly.intersects(other) and poly.intersection(other).area > 1.0:
                 cut = largest_polygon(make_valid(poly.difference(other)))
-                if cut is not None:
-                    poly = cut.simplify(0.5)
-        cleaned[k] = (i, poly)
+                poly = None if cut is None else cut.simplify(0.5)
+        resolved[k] = (i, poly)
     out = []
-    for i, poly in cleaned:
+    for i, poly in resolved:
+        if poly is None:
+            continue
         rings = clean_rings(_rings_of(poly), config)
         poly = valid_polygon(rings) if rings else None
         if poly is None or poly.area < min_area:

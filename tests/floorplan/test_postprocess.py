@@ -26,3 +26,31 @@ def test_postprocessed_room_is_the_rectangle_without_its_spike() -> None:
     assert len(poly.exterior.coords) == 5  # four corners, closed
     x0, _, x1, _ = poly.bounds
     assert x0 >= 70 * 0.05 - 1e-6 and x1 <= 156 * 0.05 + 1e-6
+
+
+def _box(u0: float, v0: float, u1: float, v1: float) -> np.ndarray:
+    return np.array([[u0, v0], [u1, v0], [u1, v1], [u0, v1]], float)
+
+
+def test_room_wholly_inside_a_better_room_is_dropped() -> None:
+    # s3d-plans scene 3: completing an L-shaped room through its corner swallowed a small room beside it.
+    frame = PixelTransform(origin_x=0.0, origin_y=10.0, metres_per_pixel=0.05, width=300, height=300)
+    big, inner = [_box(20, 20, 220, 220)], [_box(30, 30, 80, 80)]
+    out = postprocess([big, inner], [0.8, 0.6], frame, PostprocessConfig(complete=False, regularise_deg=0))
+    assert [index for _, index in out] == [0]
+    assert abs(out[0][0].area - (200 * 0.05) ** 2) < 1e-6
+
+
+def test_lower_scored_room_gives_up_the_shared_area() -> None:
+    frame = PixelTransform(origin_x=0.0, origin_y=10.0, metres_per_pixel=0.05, width=300, height=300)
+    left, right = [_box(20, 20, 120, 120)], [_box(100, 20, 220, 120)]
+    out = dict(
+        (index, poly)
+        for poly, index in postprocess(
+            [left, right], [0.6, 0.8], frame, PostprocessConfig(complete=False, regularise_deg=0)
+        )
+    )
+    assert set(out) == {0, 1}
+    assert out[0].intersection(out[1]).area < 1e-6
+    assert abs(out[1].area - (120 * 100) * 0.05**2) < 1e-6  # the better room is kept whole
+    assert abs(out[0].area - (80 * 100) * 0.05**2) < 1e-6
