@@ -40,7 +40,9 @@ class ScanSpec:
     max_range_m: float = 25.0
     misregistration: tuple[float, float] = (0.15, 0.01)  # sigma of yaw (degrees) and shift (metres)
     outliers: float = 0.002  # fraction of points
-    dropout_patches: float = 0.0  # unscanned wall patches per room
+    # Unscanned wall patches: each station (or the one surface sample) loses Poisson(dropout_patches x rooms / 4)
+    # discs of wall of radius 0.3-1.5 m from its own points; another station may still see them.
+    dropout_patches: float = 0.0
     return_rate: float = 1.0  # fraction of rays returning a point (dark or specular surfaces)
     vary: float = 0.0  # per-scene log-uniform spread of clutter, noise, misregistration and outliers
     model: str = "rays"  # "rays": stations casting rays (this module); "surface": every surface sampled (surface.py)
@@ -259,7 +261,8 @@ def _misregister(points: np.ndarray, station: np.ndarray, spec: ScanSpec, rng: n
 
 
 def _dropout_mask(points, kinds, storey: Storey, spec: ScanSpec, rng: np.random.Generator) -> np.ndarray:
-    """False for wall points inside random unscanned patches (discs in the plan, whole height)."""
+    """False for wall points inside Poisson(``dropout_patches`` x rooms / 4) random unscanned patches (discs of
+    radius 0.3-1.5 m in the plan, whole height) centred on wall points; drawn anew for each call (each station)."""
     walls = np.flatnonzero(kinds == WALL)
     patches = int(rng.poisson(spec.dropout_patches * len(storey.rooms) / 4))
     keep = np.ones(len(points), dtype=bool)
