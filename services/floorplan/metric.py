@@ -34,6 +34,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 import torch
+from scipy import ndimage
 
 from services.errors import InputError
 from services.floorplan.evidence import Evidence
@@ -118,6 +119,7 @@ class ClassicalMetric:
         u0, v0, u1, v1 = window
         real = self._real_np[v0:v1, u0:u1]
         virtual = self._virtual_np[v0:v1, u0:u1]
+        has_virtual = bool(virtual.any())
         mpp = self.evidence.metres_per_pixel
         radius = max(1, int(round(self.neck_m / 2 / mpp)))
         neck = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
@@ -126,15 +128,21 @@ class ClassicalMetric:
         r_virtual = max(r_in, int(round(self.virtual_inner_m / mpp)))
         inner_virtual = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_virtual + 1, 2 * r_virtual + 1))
         min_lobe = self.lobe_m2 / mpp**2
+        # Each room is eroded in its box grown by the largest kernel radius (clipped to the window): inside it the
+        # erosions equal those of the whole window, at a fraction of the cost.
+        pad = max(radius, r_virtual, 1) + 1
+        h, w = labels.shape
         necked = walls = 0.0
-        for k in range(1, count + 1):
-            mask = (labels == k).astype(np.uint8)
-            area = int(mask.sum())
-            if area == 0:
+        for k, box in enumerate(ndimage.find_objects(np.clip(labels, 0, None)), start=1):
+            if box is None:
                 continue
-            inside = int((cv2.erode(mask, inner) * real).sum())
-            if virtual.any():
-                inside += int((cv2.erode(mask, inner_virtual) * virtual).sum())
+            rows = slice(max(0, box[0].start - pad), min(h, box[0].stop + pad))
+            cols = slice(max(0, box[1].start - pad), min(w, box[1].stop + pad))
+            mask = (labels[rows, cols] == k).astype(np.uint8)
+            area = int(mask.sum())
+            inside = int((cv2.erode(mask, inner) * real[rows, cols]).sum())
+            if has_virtual:
+                inside += int((cv2.erode(mask, inner_virtual) * virtual[rows, cols]).sum())
             outline = area - int(cv2.erode(mask, np.ones((3, 3), np.uint8)).sum())
             walls += min(1.0, inside / max(outline, 1))
             if area >= 2 * min_lobe:

@@ -48,3 +48,51 @@ def test_a_virtual_wall_deep_inside_a_room_is_penalised(stub_scene):
     across_opening = np.zeros(evidence.shape, bool)
     across_opening[12:50, 12:149] = True  # the strip above the stub: only the virtual wall crosses it
     assert _inner_walls(metric, across_opening) > 0.05
+
+
+def _whole_window_penalties(metric: ClassicalMetric, labels: np.ndarray, window: tuple) -> tuple[float, float]:
+    """The shape checks with every erosion on the whole window (the definition ``shape_penalties`` crops)."""
+    u0, v0, u1, v1 = window
+    real, virtual = metric._real_np[v0:v1, u0:u1], metric._virtual_np[v0:v1, u0:u1]
+    mpp = metric.evidence.metres_per_pixel
+    disc = lambda r: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))  # noqa: E731
+    r_in = max(2, int(round(metric.inner_m / mpp)))
+    neck = disc(max(1, int(round(metric.neck_m / 2 / mpp))))
+    inner, inner_virtual = disc(r_in), disc(max(r_in, int(round(metric.virtual_inner_m / mpp))))
+    count = int(labels.max())
+    if count == 0:
+        return 0.0, 0.0
+    necked = walls = 0.0
+    for k in range(1, count + 1):
+        mask = (labels == k).astype(np.uint8)
+        if not mask.any():
+            continue
+        inside = int((cv2.erode(mask, inner) * real).sum())
+        inside += int((cv2.erode(mask, inner_virtual) * virtual).sum())
+        outline = int(mask.sum()) - int(cv2.erode(mask, np.ones((3, 3), np.uint8)).sum())
+        walls += min(1.0, inside / max(outline, 1))
+        if mask.sum() >= 2 * metric.lobe_m2 / mpp**2:
+            _, _, stats, _ = cv2.connectedComponentsWithStats(cv2.erode(mask, neck), connectivity=4)
+            necked += float(int((stats[1:, cv2.CC_STAT_AREA] >= metric.lobe_m2 / mpp**2).sum()) > 1)
+    return necked / count, walls / count
+
+
+def test_shape_penalties_on_room_boxes_equal_whole_window_erosions(stub_scene):
+    evidence, segments = stub_scene
+    metric = ClassicalMetric(evidence)
+    rng = np.random.default_rng(0)
+    h, w = evidence.shape
+    plans = [np.zeros((h, w), np.int32) for _ in range(6)]
+    for labels in plans:
+        for k, segment in enumerate(rng.permutation(len(segments))[:3], start=1):
+            labels[segments[segment].mask & (labels == 0)] = k
+        labels[rng.integers(0, h) :, : rng.integers(1, w)] *= rng.integers(0, 2)  # rooms cut at the window's edge
+        if rng.random() < 0.5:
+            labels[labels == 1] = 0  # an index with no room
+    plans.append(np.where(np.add.outer(np.arange(h), np.arange(w)) % 37 < 20, 1, 2).astype(np.int32))  # necked
+    for labels in plans:
+        for window in [(0, 0, w, h), (30, 20, w - 5, h - 10)]:
+            u0, v0, u1, v1 = window
+            crop = labels[v0:v1, u0:u1]
+            got = metric.shape_penalties(torch.tensor(crop, dtype=torch.float32), window)
+            assert got == pytest.approx(_whole_window_penalties(metric, crop, window), abs=1e-12)
