@@ -130,7 +130,7 @@ class ClassicalMetric:
         min_lobe = self.lobe_m2 / mpp**2
         # Each room is eroded in its box grown by the largest kernel radius (clipped to the window): inside it the
         # erosions equal those of the whole window, at a fraction of the cost.
-        pad = max(radius, r_virtual, 1) + 1
+        pad = max(radius, r_virtual) + 1
         h, w = labels.shape
         necked = walls = 0.0
         for k, box in enumerate(ndimage.find_objects(np.clip(labels, 0, None)), start=1):

@@ -164,9 +164,9 @@ def postprocess(
         i, poly = cleaned[k]
         for better in order[:rank]:
             other = resolved[better][1]
-            if poly is None or other is None:
-                continue
-            if poly.intersects(other) and poly.intersection(other).area > 1.0:
+            if poly is None:
+                break
+            if other is not None and poly.intersects(other) and poly.intersection(other).area > 1.0:
                 cut = largest_polygon(make_valid(poly.difference(other)))
                 poly = None if cut is None else cut.simplify(0.5)
         resolved[k] = (i, poly)

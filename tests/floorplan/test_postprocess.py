@@ -44,12 +44,8 @@ def test_room_wholly_inside_a_better_room_is_dropped() -> None:
 def test_lower_scored_room_gives_up_the_shared_area() -> None:
     frame = PixelTransform(origin_x=0.0, origin_y=10.0, metres_per_pixel=0.05, width=300, height=300)
     left, right = [_box(20, 20, 120, 120)], [_box(100, 20, 220, 120)]
-    out = dict(
-        (index, poly)
-        for poly, index in postprocess(
-            [left, right], [0.6, 0.8], frame, PostprocessConfig(complete=False, regularise_deg=0)
-        )
-    )
+    config = PostprocessConfig(complete=False, regularise_deg=0)
+    out = {index: poly for poly, index in postprocess([left, right], [0.6, 0.8], frame, config)}
     assert set(out) == {0, 1}
     assert out[0].intersection(out[1]).area < 1e-6
     assert abs(out[1].area - (120 * 100) * 0.05**2) < 1e-6  # the better room is kept whole
