@@ -43,6 +43,7 @@ class EvidenceConfig:
     jamb_min_m: float = 0.1  # ... and by more than this (bumps on a wall's face are no jambs)
     hollow_wall_m: float = 0.4  # a wall seen as its two faces up to this far apart is one wall (its tips)
     slanted_share: float = 0.1  # wall directions holding this share of the walls are bridged too; 0: two only
+    outline_slanted_share: float = 0.05  # ... this share: ``Evidence.slanted``, room edges along them stay slanted
     spur_m: float = 0.25  # skeleton branches up to this long are no wall tips (spurs into a junction's corners)
     wall_min_extent_m: float = 0.2
     upper_reach_m: float = 0.1
@@ -66,7 +67,9 @@ class Evidence:
     ``wall_soft``: blurred wall evidence in [0, 1] used to score room boundaries; ``virtual``: bridges
     across wall openings (doors, wide openings) between collinear wall pieces, the room separations a
     person draws where there is no wall;
-    ``direction``: the long walls' dominant direction modulo 90 degrees (radians, ``dominant_angle``).
+    ``direction``: the long walls' dominant direction modulo 90 degrees (radians, ``dominant_angle``);
+    ``slanted``: further directions of long walls modulo 90 degrees (radians, ``slanted_angles``), each holding
+    ``outline_slanted_share`` of them at least: post-processing keeps room edges along them slanted.
     """
 
     density: np.ndarray
@@ -78,6 +81,7 @@ class Evidence:
     metres_per_pixel: float
     virtual: np.ndarray | None = None
     direction: float = 0.0
+    slanted: tuple[float, ...] = ()
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -593,4 +597,5 @@ def compute_evidence(
         metres_per_pixel=mpp,
         virtual=virtual,
         direction=direction,
+        slanted=tuple(slanted_angles(structural, direction, config.outline_slanted_share)),
     )

@@ -500,10 +500,11 @@ def _run_level(
     t = time.perf_counter()
     report(Progress("postprocess", 0.95, "cleaning polygons"))
     metric = ClassicalMetric(evidence)
-    room_scores = metric.room_scores([rings for rings, _ in selected])
+    selected_rings = [rings for rings, _ in selected]
+    room_scores = metric.room_scores(selected_rings)
     post = PostprocessConfig(regularise_deg=options.regularise_deg)
     theta = evidence.direction if options.regularise_deg > 0 else None
-    cleaned = postprocess([r for r, _ in selected], room_scores, transform, post, theta, evidence.wall)
+    cleaned = postprocess(selected_rings, room_scores, transform, post, theta, evidence.wall, evidence.slanted)
     level = index if multi else None
     plan_rooms = [
         Room(poly, score=round(room_scores[i], 4), level=level, properties={"segment": int(selected[i][1])})

@@ -4,7 +4,8 @@ In pixels: drop spikes (vertices whose two edges enclose less than ``spike_deg``
 drag a vertex far out along a thin sliver that costs almost no area), merge consecutive vertices
 closer than ``merge_px`` (5 px, as the paper), drop straight vertices (turn under
 ``straight_deg``), repair invalid rings (shapely ``make_valid``, ``buffer(0)`` as a fallback,
-keeping the largest part), snap edges to the dominant wall directions (``regularise.py``),
+keeping the largest part), snap edges to the dominant wall directions and square off unsupported
+slanted edges (``regularise.py``),
 complete rooms through unscanned corners (``complete.py``), drop slivers and tiny holes, and cut
 overlaps between rooms out of the lower-scored room. Then map every vertex through the
 ``PixelTransform`` to metres.
@@ -36,6 +37,7 @@ class PostprocessConfig:
     min_thickness_m: float = 1.0
     regularise_deg: float = 20.0
     chamfer_m: float = 0.4
+    slant_m: float = 1.5
     complete: bool = True
 
 
@@ -132,12 +134,15 @@ def postprocess(
     config: PostprocessConfig = PostprocessConfig(),
     theta: float | None = None,
     wall: np.ndarray | None = None,
+    slanted: Sequence[float] = (),
 ) -> list[tuple[Polygon, int]]:
     """Clean pixel-space rooms (lists of rings) into valid metric polygons; returns (polygon in metres,
     index of the input room) for each room kept, in input order. ``theta``: the walls' dominant
     direction (radians, ``evidence.dominant_angle``); edges within ``regularise_deg`` of it or of
     its normal are snapped onto them (``regularise.py``; None or 0 degrees: off). ``wall`` (H, W)
-    bool wall evidence: with ``theta``, rooms are completed through unscanned corners (``complete.py``)."""
+    bool wall evidence: with ``theta``, rooms are completed through unscanned corners (``complete.py``) and
+    slanted edges up to ``slant_m`` long that no wall supports and that follow none of the ``slanted`` wall
+    directions (radians modulo 90 degrees, ``Evidence.slanted``) are squared off."""
     mpp = transform.metres_per_pixel
     min_area = config.min_room_m2 / mpp**2
     min_hole = config.min_hole_m2 / mpp**2
@@ -147,7 +152,15 @@ def postprocess(
         if not kept:
             continue
         if theta is not None and config.regularise_deg > 0:
-            kept = regularise_rings(kept, theta, config.regularise_deg, wall=wall, chamfer_px=config.chamfer_m / mpp)
+            kept = regularise_rings(
+                kept,
+                theta,
+                config.regularise_deg,
+                wall=wall,
+                chamfer_px=config.chamfer_m / mpp,
+                slant_px=config.slant_m / mpp,
+                slanted=slanted,
+            )
         poly = valid_polygon(kept)
         if poly is None:
             continue

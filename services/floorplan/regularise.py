@@ -8,8 +8,11 @@ theta + 90 degrees) is turned onto it about its midpoint. Other edges (slanted w
 direction of the wall they lie on when a wall mask is given and the wall supports them
 (``wall_direction``: principal axis of the wall pixels along the edge), else keep their own.
 Edges shorter than ``chamfer_px`` that cut a corner between two other edges are dropped (a thick
-wall fills the tip of an acute corner). Vertices become the intersections of consecutive edge
-lines; consecutive snapped edges that end up parallel are merged when their lines are within
+wall fills the tip of an acute corner). A slanted edge up to ``slant_px`` long between two snapped
+edges that no wall supports and that follows none of the scene's slanted wall directions (``slanted``)
+is squared off (``_square_slants``): furniture or an unscanned corner made the contour cut a right-angled
+corner or a wall's step diagonally, and the walls say which. Vertices become the intersections of
+consecutive edge lines; consecutive snapped edges that end up parallel are merged when their lines are within
 ``merge_px`` of each other, and joined by a connector across the two lines (itself a dominant
 direction) otherwise.
 """
@@ -17,9 +20,16 @@ direction) otherwise.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from shapely.geometry import Polygon
+
+SLANTED_TOLERANCE_DEG = 10.0  # an edge this close to a slanted wall direction follows it
+# A slanted edge is on a wall when wall pixels within LOOSE_BAND_PX of it cover LOOSE_SUPPORT of its middle
+# (``wall_direction``): stricter than the fit's band, which a wall junction beside a short edge can satisfy.
+LOOSE_BAND_PX = 2.0
+LOOSE_SUPPORT = 0.8
 
 
 def _fold(angle: float) -> float:
@@ -66,13 +76,15 @@ def wall_direction(
     vs, us = np.nonzero(wall[v0:v1, u0:u1])
     points = np.stack([us + u0, vs + v0], axis=1).astype(np.float64)
     t = d / length
+    # A digital line along t has one pixel per 1 / max(|t_u|, |t_v|) of its length (1.41 at 45 degrees).
+    pitch = max(abs(t[0]), abs(t[1]))
     along = (points - a) @ t
     middle = (along >= 0.15 * length) & (along <= 0.85 * length)
     centre, axis = a, t
     for _ in range(3):  # fit, then fit again in a band around the fitted line
         across = (points - centre) @ np.array([-axis[1], axis[0]])
         keep = middle & (np.abs(across) <= band_px)
-        if np.unique(np.round(along[keep])).size < min_support * 0.7 * length:
+        if np.unique(np.round(along[keep] * pitch)).size < min_support * 0.7 * length * pitch:
             return None
         centre = points[keep].mean(axis=0)
         _, vectors = np.linalg.eigh((points[keep] - centre).T @ (points[keep] - centre))
@@ -89,16 +101,22 @@ def regularise_ring(
     merge_px: float = 2.0,
     wall: np.ndarray | None = None,
     chamfer_px: float = 0.0,
+    slant_px: float = 0.0,
+    slanted: Sequence[float] = (),
 ) -> np.ndarray:
     """``ring`` (N, 2) pixels with near-dominant edges snapped and, given ``wall`` (H, W) bool, slanted
     edges turned onto their walls; edges shorter than ``chamfer_px`` that cut a corner are dropped
-    (``_drop_chamfers``; module doc); (M, 2), M may differ from N."""
+    (``_drop_chamfers``); given ``wall``, unsupported slanted edges up to ``slant_px`` long that follow none
+    of the ``slanted`` wall directions (radians modulo 90 degrees, ``Evidence.slanted``) are squared off
+    (``_square_slants``; module doc); (M, 2), M may differ from N."""
     ring = np.asarray(ring, dtype=np.float64)
     n = len(ring)
     if n < 3:
         return ring
     tolerance = math.radians(tolerance_deg)
+    slanted_tolerance = math.radians(SLANTED_TOLERANCE_DEG)
     lines: list[tuple[np.ndarray, np.ndarray, bool, float]] = []  # (point, unit direction, snapped, length)
+    loose: list[bool] = []  # slanted, on no wall and along no slanted wall direction
     for i in range(n):
         a, b = ring[i], ring[(i + 1) % n]
         d = b - a
@@ -107,10 +125,18 @@ def regularise_ring(
             continue
         angle, snapped = _snap(math.atan2(d[1], d[0]), theta, tolerance)
         direction = np.array([math.cos(angle), math.sin(angle)])
+        fitted = None
         if not snapped and wall is not None:
             fitted = wall_direction(a, b, wall)
             direction = direction if fitted is None else fitted
         lines.append(((a + b) / 2, direction, snapped, length))
+        loose.append(
+            wall is not None
+            and not snapped
+            and not any(_snap(angle, axis, slanted_tolerance)[1] for axis in slanted)
+            and (fitted is None or wall_direction(a, b, wall, band_px=LOOSE_BAND_PX, min_support=LOOSE_SUPPORT) is None)
+        )
+    lines = _square_slants(lines, loose, slant_px, merge_px)
     merged = _drop_chamfers(_merge_parallel(lines, merge_px), chamfer_px)
     if len(merged) < 3:
         return ring
@@ -125,6 +151,37 @@ def regularise_ring(
         else:
             out.append(corner)
     return np.asarray(out)
+
+
+def _square_slants(lines: list, loose: list[bool], slant_px: float, merge_px: float, min_turn_deg: float = 45) -> list:
+    """Square off ``loose`` edges up to ``slant_px`` long between two snapped edges. When those two turn by
+    ``min_turn_deg`` at least and meet within the edge's length of its middle, the edge is dropped (the corner
+    it cut comes back); when they are parallel, it becomes a connector across them through its middle (a step;
+    dropped when the two lie within ``merge_px`` of each other, which then merge)."""
+    lines, loose = list(lines), list(loose)
+    min_sin = math.sin(math.radians(min_turn_deg))
+    changed = slant_px > 0
+    while changed and len(lines) > 4:
+        changed = False
+        for k, (point, _, _, length) in enumerate(lines):
+            (p, u, snapped_p, _), (q, v, snapped_q, _) = lines[k - 1], lines[(k + 1) % len(lines)]
+            if not loose[k] or length > slant_px or not (snapped_p and snapped_q):
+                continue
+            cross = abs(u[0] * v[1] - u[1] * v[0])
+            normal = np.array([-u[1], u[0]])
+            if cross < 1e-6 and abs(float(np.dot(q - p, normal))) > merge_px:
+                lines[k], loose[k] = (point, normal, True, length), False
+            elif cross < 1e-6 or (cross >= min_sin and _near(_intersect(p, u, q, v), point, length)):
+                del lines[k], loose[k]
+            else:
+                continue
+            changed = True
+            break
+    return lines
+
+
+def _near(corner: np.ndarray | None, point: np.ndarray, distance: float) -> bool:
+    return corner is not None and float(np.hypot(*(corner - point))) <= distance
 
 
 def _drop_chamfers(lines: list, chamfer_px: float, min_turn_deg: float = 20.0) -> list:
@@ -178,11 +235,16 @@ def regularise_rings(
     max_area_change: float = 0.05,
     wall: np.ndarray | None = None,
     chamfer_px: float = 0.0,
+    slant_px: float = 0.0,
+    slanted: Sequence[float] = (),
 ) -> list[np.ndarray]:
-    """Every ring of a room regularised (``wall``, ``chamfer_px``: see ``regularise_ring``); the room is
-    kept as it was when the result is not a valid polygon or its area changes by more than
-    ``max_area_change`` (relative)."""
-    snapped = [regularise_ring(r, theta, tolerance_deg, wall=wall, chamfer_px=chamfer_px) for r in rings]
+    """Every ring of a room regularised (``wall``, ``chamfer_px``, ``slant_px``, ``slanted``: see
+    ``regularise_ring``); the room is kept as it was when the result is not a valid polygon or its area
+    changes by more than ``max_area_change`` (relative)."""
+    snapped = [
+        regularise_ring(r, theta, tolerance_deg, wall=wall, chamfer_px=chamfer_px, slant_px=slant_px, slanted=slanted)
+        for r in rings
+    ]
     if any(len(r) < 3 for r in snapped):
         return rings
     before = Polygon(rings[0], [r for r in rings[1:] if len(r) >= 3])

@@ -305,3 +305,13 @@ def test_unscanned_floor_enclosed_by_walls_and_a_wide_door_is_interior() -> None
     assert with_doors.interior[15:38, 15:38].all()
     assert not without.interior[20:33, 20:33].any()
     assert not with_doors.interior[:, :8].any() and not with_doors.interior[:8].any()  # nothing outside
+
+
+def test_evidence_lists_the_slanted_wall_directions_that_room_outlines_keep() -> None:
+    walls = _diagonal_wall_with_a_door()
+    image = np.zeros(walls.shape, np.float32)
+    image[20:181, 20:181] = 0.15
+    manhattan = compute_evidence(np.where(_drawn_walls(200, []) > 0, 1.0, image), 0.05)
+    assert manhattan.slanted == ()
+    evidence = compute_evidence(np.where(walls, 1.0, image), 0.05)
+    assert len(evidence.slanted) == 1 and np.degrees(evidence.slanted[0]) == pytest.approx(45.0, abs=2.0)

@@ -50,3 +50,15 @@ def test_lower_scored_room_gives_up_the_shared_area() -> None:
     assert out[0].intersection(out[1]).area < 1e-6
     assert abs(out[1].area - (120 * 100) * 0.05**2) < 1e-6  # the better room is kept whole
     assert abs(out[0].area - (80 * 100) * 0.05**2) < 1e-6
+
+
+def test_post_processing_squares_an_unsupported_diagonal_unless_walls_run_that_way() -> None:
+    # A 4 x 3 m room whose corner the contour cut by a 1 m diagonal; no wall evidence under it.
+    frame = PixelTransform(origin_x=0.0, origin_y=10.0, metres_per_pixel=0.05, width=120, height=80)
+    ring = np.array([[0, 0], [60, 0], [80, 20], [80, 60], [0, 60]], float)
+    wall = np.zeros((80, 120), bool)
+    config = PostprocessConfig(complete=False)
+    ((square, _),) = postprocess([[ring]], [1.0], frame, config, theta=0.0, wall=wall)
+    assert len(square.exterior.coords) == 5 and abs(square.area - 4.0 * 3.0) < 1e-6
+    ((kept, _),) = postprocess([[ring]], [1.0], frame, config, theta=0.0, wall=wall, slanted=[np.pi / 4])
+    assert len(kept.exterior.coords) == 6

@@ -57,6 +57,16 @@ def test_slanted_edge_takes_the_direction_of_its_wall() -> None:
     assert wall_direction(a, b, np.zeros_like(wall, bool)) is None  # no wall under it: no change
 
 
+def test_a_one_pixel_diagonal_wall_covers_the_edge_along_it() -> None:
+    # A digital line at 45 degrees has a pixel every 1.41 px of its length: it still covers the whole edge.
+    wall = np.zeros((60, 60), bool)
+    wall[np.arange(10, 50), np.arange(10, 50)] = True
+    a, b = np.array([10.0, 10.0]), np.array([49.0, 49.0])
+    assert wall_direction(a, b, wall, band_px=2.0, min_support=0.8) is not None
+    wall[25:35] = False  # a quarter of it missing
+    assert wall_direction(a, b, wall, band_px=2.0, min_support=0.8) is None
+
+
 def test_corner_cut_off_by_a_thick_wall_comes_back() -> None:
     # A 40-degree wedge whose tip is cut by a 6 px edge: the two long edges meet again.
     tip = np.array([100.0, 50.0])
@@ -83,3 +93,38 @@ def test_the_pipeline_default_squares_a_jog_drawn_as_a_slanted_short_edge() -> N
     np.testing.assert_allclose(np.abs(_turns_deg(squared)), 90.0, atol=1e-6)
     kept = regularise_ring(ring, theta=0.0, tolerance_deg=8.0)
     assert np.abs(np.abs(_turns_deg(kept)) - 90.0).max() > 10.0
+
+
+# A 100 x 60 px room whose top-right corner the contour cut diagonally (20 px legs: furniture in the corner).
+CUT_CORNER = np.array([[0, 0], [80, 0], [100, 20], [100, 60], [0, 60]], float)
+NO_WALLS = np.zeros((80, 120), bool)
+
+
+def test_unsupported_diagonal_across_a_corner_is_squared_off() -> None:
+    out = regularise_ring(CUT_CORNER, theta=0.0, wall=NO_WALLS, slant_px=40.0)
+    assert len(out) == 4
+    np.testing.assert_allclose(np.abs(_turns_deg(out)), 90.0, atol=1e-6)
+    assert np.min(np.linalg.norm(out - [100.0, 0.0], axis=1)) < 1e-6  # the corner it cut is back
+
+
+def test_diagonal_on_a_wall_along_a_slanted_direction_or_long_stays() -> None:
+    wall = NO_WALLS.copy()
+    wall[np.arange(1, 20), np.arange(81, 100)] = True  # a wall under the diagonal
+    assert len(regularise_ring(CUT_CORNER, theta=0.0, wall=wall, slant_px=40.0)) == 5
+    # No wall under it, but the scene has walls at 45 degrees: a slanted wall the scan missed.
+    assert len(regularise_ring(CUT_CORNER, theta=0.0, wall=NO_WALLS, slant_px=40.0, slanted=[math.pi / 4])) == 5
+    assert len(regularise_ring(CUT_CORNER, theta=0.0, wall=NO_WALLS, slant_px=20.0)) == 5  # 28 px: too long
+    assert len(regularise_ring(CUT_CORNER, theta=0.0, slant_px=40.0)) == 5  # without wall evidence: off
+
+
+def test_unsupported_slanted_step_between_parallel_walls_becomes_a_right_angled_step() -> None:
+    # The wall steps down by 12 px at u = 60; the contour drew the step 40 degrees off the vertical.
+    ring = np.array([[0, 0], [100, 0], [100, 40], [65, 40], [55, 52], [0, 52]], float)
+    out = regularise_ring(ring, theta=0.0, tolerance_deg=20.0, wall=NO_WALLS, slant_px=40.0)
+    assert len(out) == 6
+    np.testing.assert_allclose(np.abs(_turns_deg(out)), 90.0, atol=1e-6)
+    step = out[np.isclose(out[:, 0], 60.0)]  # the step's connector passes through the slanted edge's middle
+    assert sorted(step[:, 1].tolist()) == pytest.approx([40.0, 52.0])
+    # Two parallel walls within merge_px: the slanted piece between them goes and they become one.
+    shallow = np.array([[0, 0], [100, 0], [100, 40], [65, 40], [58, 41.5], [0, 41.5]], float)
+    assert len(regularise_ring(shallow, theta=0.0, tolerance_deg=5.0, wall=NO_WALLS, slant_px=40.0)) == 4
