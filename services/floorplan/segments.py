@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -42,9 +43,11 @@ class Segment:
         else:
             self.bbox = (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
 
-    @property
+    @cached_property
     def area(self) -> int:
-        return int(self.mask.sum())
+        """Pixels of the mask (counted once, in its box: pairwise overlaps and IoUs ask for it again and again)."""
+        u0, v0, u1, v1 = self.bbox
+        return int(self.mask[v0:v1, u0:u1].sum())
 
     @property
     def sources(self) -> set[str]:
@@ -226,7 +229,8 @@ def merge_wide_openings(labels: np.ndarray, dist: np.ndarray, ratio: float) -> n
     key, saddle = key[order], saddle[order]
     last = np.r_[key[1:] != key[:-1], True]  # per pair, its highest boundary value
     key, saddle = key[last], saddle[last]
-    peak = np.asarray(ndimage.maximum(dist, labels, index=np.arange(count + 1)), dtype=np.float64)
+    peak = np.zeros(count + 1)  # per region its largest dist (dist >= 0; ndimage.maximum sorts the map: 50x slower)
+    np.maximum.at(peak, labels.ravel(), dist.ravel())
     parent = np.arange(count + 1)
 
     def root(i: int) -> int:

@@ -97,3 +97,13 @@ def test_dedupe_keeps_the_sources_of_the_repeats() -> None:
     first, repeat = Segment(mask, source="a"), Segment(mask.copy(), source="b")
     (kept,) = dedupe([first, repeat])
     assert kept is first and kept.sources == {"a", "b"}
+
+
+def test_segment_area_counts_the_mask_once_in_its_box() -> None:
+    mask = np.zeros((40, 50), bool)
+    mask[0:3, 45:50] = True  # at the map's corner
+    mask[10:20, 5:8] = True
+    segment = Segment(mask)
+    assert segment.bbox == (5, 0, 50, 20)
+    assert segment.area == int(mask.sum()) == 45
+    assert Segment(np.zeros((4, 4), bool)).area == 0
