@@ -160,11 +160,15 @@ class ClassicalSegmenter:
             (partition_source(tag, threshold_m=t), threshold_markers(dist, t, min_marker_px)) for t in self.thresholds_m
         ]
         out = []
+        nearest: dict[bytes, Nearest] = {}  # the marker sets mostly label the same pixels: one transform each
         for name, markers in marker_sets:
             if not markers.any():
                 continue
             labels = merge_wide_openings(watershed(-dist, markers, mask=free), dist, self.merge_ratio)
-            out.append((name, grow_into_walls(labels, evidence.wall, self.wall_grow_m / mpp)))
+            key = np.packbits(labels > 0).tobytes()
+            if key not in nearest:
+                nearest[key] = nearest_labelled(labels)
+            out.append((name, grow_into_walls(labels, evidence.wall, self.wall_grow_m / mpp, nearest[key])))
         return out
 
     def __call__(self, evidence: Evidence) -> list[Segment]:
@@ -257,12 +261,22 @@ def threshold_markers(dist: np.ndarray, t: float, min_px: float = 0.0) -> np.nda
     return np.where(small[markers], 0, markers)
 
 
-def grow_into_walls(labels: np.ndarray, wall: np.ndarray, max_px: float) -> np.ndarray:
+Nearest = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def nearest_labelled(labels: np.ndarray) -> Nearest:
+    """Per pixel of ``labels`` (H, W) int: the distance (pixels) to the nearest labelled pixel (> 0) and its
+    row and column (``ndimage.distance_transform_edt``); they depend only on which pixels are labelled."""
+    dist, (rows, cols) = ndimage.distance_transform_edt(labels == 0, return_indices=True)
+    return dist, rows, cols
+
+
+def grow_into_walls(labels: np.ndarray, wall: np.ndarray, max_px: float, nearest: Nearest | None = None) -> np.ndarray:
     """``labels`` with every wall pixel within ``max_px`` of a room given to its nearest room: rooms
-    on both sides of a wall meet on its centre line."""
+    on both sides of a wall meet on its centre line. ``nearest``: ``nearest_labelled(labels)``, if known."""
     if max_px <= 0 or not labels.any():
         return labels
-    dist, (rows, cols) = ndimage.distance_transform_edt(labels == 0, return_indices=True)
+    dist, rows, cols = nearest_labelled(labels) if nearest is None else nearest
     grow = wall & (labels == 0) & (dist <= max_px)
     out = labels.copy()
     out[grow] = labels[rows[grow], cols[grow]]

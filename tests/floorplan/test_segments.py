@@ -14,6 +14,7 @@ from services.floorplan.segments import (
     dynamic_markers,
     grow_into_walls,
     merge_wide_openings,
+    nearest_labelled,
 )
 from tests.floorplan.synthetic import draw_map, rect
 
@@ -77,6 +78,10 @@ def test_rooms_meet_on_the_wall_centre_line():
     grown = grow_into_walls(labels, wall, 3.0)
     assert (grown[:, 4] == 1).all() and (grown[:, 6] == 2).all() and (grown > 0).all()
     assert (grow_into_walls(labels, wall, 0.0) == labels).all()
+    # Another labelling of the same pixels reuses their nearest-pixel transform.
+    relabelled = np.where(labels > 0, 3 - labels, 0)
+    shared = grow_into_walls(relabelled, wall, 3.0, nearest_labelled(labels))
+    assert (shared == grow_into_walls(relabelled, wall, 3.0)).all() and (shared[:, 4] == 2).all()
 
 
 def test_alternative_partitions_are_named_and_cover_the_rooms():
