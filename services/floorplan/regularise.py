@@ -131,7 +131,8 @@ def regularise_ring(
             direction = direction if fitted is None else fitted
         lines.append(((a + b) / 2, direction, snapped, length))
         loose.append(
-            wall is not None
+            slant_px > 0
+            and wall is not None
             and not snapped
             and not any(_snap(angle, axis, slanted_tolerance)[1] for axis in slanted)
             and (fitted is None or wall_direction(a, b, wall, band_px=LOOSE_BAND_PX, min_support=LOOSE_SUPPORT) is None)
