@@ -54,6 +54,7 @@ class EvidenceConfig:
     enclose_openings: bool = True  # unscanned floor enclosed by walls and bridged openings is floor
     floor_gap_m: float = 1.0  # unscanned lines this long between scanned floor are walls (point clouds); 0: off
     floor_gap_side_m: float = 0.2  # ... with scanned floor this far to either side of the line
+    sparse_floor_m: float = 0.25  # floor and ceiling points up to twice this apart are scanned floor; 0: off
 
 
 @dataclass
@@ -444,6 +445,15 @@ def scanned_footprint(image: np.ndarray, mpp: float, config: EvidenceConfig) -> 
     return closed.astype(bool)
 
 
+def slab_footprint(slab_seen: np.ndarray, mpp: float, config: EvidenceConfig) -> np.ndarray:
+    """Floor or ceiling seen, however sparsely: ``slab_seen`` (H, W) bool closed by a disk of
+    ``sparse_floor_m``, then opened by half of it (isolated points and thin lines are no floor). Far from
+    every station the floor is sampled a point per few pixels, too sparse for ``scanned_footprint``."""
+    radius = config.sparse_floor_m / mpp
+    closed = cv2.morphologyEx(np.asarray(slab_seen, dtype=np.uint8), cv2.MORPH_CLOSE, _disk(radius))
+    return cv2.morphologyEx(closed, cv2.MORPH_OPEN, _disk(radius / 2)).astype(bool)
+
+
 def vertical_extent(points: np.ndarray, transform: PixelTransform, floor_z: float, bin_m: float = 0.1) -> np.ndarray:
     """(H, W) int: per pixel, the number of distinct ``bin_m`` height bins holding points (N, 3) metres.
 
@@ -526,6 +536,8 @@ def compute_evidence(
         if upper is not None:
             wall = upper
         footprint = scanned_footprint(image, mpp, config) | enclosed_by(wall, config.enclosure_closing_m / mpp)
+        if slab_seen is not None and config.sparse_floor_m > 0:
+            footprint |= slab_footprint(slab_seen, mpp, config)
         # Sparsely scanned floor (far from every station) leaves holes inside the scanned area: fill them.
         footprint = fill_small_holes(footprint, config.max_footprint_hole_m2 / mpp**2, min_solidity=0.0)
         free = footprint & ~wall

@@ -9,7 +9,14 @@ import pytest
 from services.eval.floorplan import evaluate_masks, plan_to_pixel_polygons
 from services.eval.masks import rasterise
 from services.floorplan.classical import classical_rooms
-from services.floorplan.evidence import GAP_DIRECTIONS, compute_evidence, floor_gaps, line_kernel, line_mean
+from services.floorplan.evidence import (
+    GAP_DIRECTIONS,
+    EvidenceConfig,
+    compute_evidence,
+    floor_gaps,
+    line_kernel,
+    line_mean,
+)
 from services.floorplan.pipeline import FloorplanOptions, load_levels
 from services.floorplan.plan import FloorPlan
 from services.sim import generate_scene
@@ -94,3 +101,25 @@ def test_walls_with_missing_patches_on_simulated_scans() -> None:
             segments, _ = classical_rooms(evidence)
             correct[with_gaps] += evaluate_masks([s.mask for s in segments], gt).correct_rooms
     assert correct[True] >= correct[False] + 2
+
+
+def test_a_sparsely_scanned_far_floor_is_interior_but_scattered_points_outside_are_not() -> None:
+    """A 7 x 4 m room open on its right: its left half's floor scanned densely, its right half's a point per
+    ten pixels (far from the station); stray points beyond the opening, one per 300 pixels."""
+    shape = (100, 180)
+    extent = np.zeros(shape)
+    extent[10:12, 10:150] = extent[88:90, 10:150] = extent[10:90, 10:12] = 20
+    seen = _floor(shape, 0.8, seed=3)
+    seen[:, 80:] = _floor(shape, 0.1, seed=4)[:, 80:]
+    seen[:12] = seen[88:] = seen[:, :12] = False
+    seen[:, 150:] = _floor(shape, 1 / 300, seed=5)[:, 150:]
+    density = np.where(extent > 0, 1.0, np.where(seen, 0.2, 0.0))
+    with_sparse = compute_evidence(density, MPP, wall_extent=extent, slab_seen=seen)
+    dense_only = compute_evidence(
+        density, MPP, wall_extent=extent, slab_seen=seen, config=EvidenceConfig(sparse_floor_m=0.0)
+    )
+    far = (slice(16, 84), slice(90, 145))
+    assert with_sparse.interior[far].mean() > 0.95
+    assert dense_only.interior[far].mean() < 0.5
+    assert with_sparse.interior[16:84, 16:75].mean() > 0.95
+    assert not with_sparse.interior[:, 158:].any()

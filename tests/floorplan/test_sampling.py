@@ -53,7 +53,8 @@ def test_a_dense_scan_keeps_its_resolution():
 
 def test_a_sparse_scan_gets_a_coarser_map_and_finds_more_rooms():
     """35,000 points per storey (a tenth of the preset's): at the dense scans' resolution the far floor is
-    specks and walls are dots, rooms merge and go missing."""
+    specks and walls are dots, rooms merge and go missing (the floor's own points, ``slab_footprint``, recover
+    part of the far floor at any resolution: 27 rooms of 37 at the native one, 30 at the coarser)."""
     correct = {"adaptive": 0, "native": 0}
     truth = 0
     for index in (4, 9, 12):
@@ -65,8 +66,8 @@ def test_a_sparse_scan_gets_a_coarser_map_and_finds_more_rooms():
         for name, result in (("adaptive", adaptive), ("native", fixed)):
             correct[name] += evaluate_plan(result.plan, scene.plan).correct_rooms
         truth += len(scene.plan.rooms)
-    assert correct["adaptive"] >= correct["native"] + 6
-    assert correct["adaptive"] >= 0.7 * truth
+    assert correct["adaptive"] >= correct["native"] + 3
+    assert correct["adaptive"] >= 0.8 * truth
 
 
 def test_a_given_resolution_is_kept_however_sparse_the_scan():

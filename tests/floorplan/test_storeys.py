@@ -163,7 +163,8 @@ def test_job_runner_stores_the_first_level_as_preview_and_one_per_level(tmp_path
 
 def _main_storey_plan(points: np.ndarray, mpp: float) -> list:
     """The single-storey recipe as it was before levels: the main storey's points, walls from the points
-    between its floor and ceiling that reach its top band, classical rooms."""
+    between its floor and ceiling that reach its top band, the pixels holding floor or ceiling points,
+    classical rooms."""
     xyz = points.astype(np.float64)
     storey = floor_and_ceiling(xyz[:, 2])
     pts = xyz[storey_mask(xyz[:, 2], storey)]
@@ -176,6 +177,7 @@ def _main_storey_plan(points: np.ndarray, mpp: float) -> list:
         mpp,
         wall_extent=vertical_extent(inner, dmap.transform, float(inner[:, 2].min())),
         upper_extent=vertical_extent(upper, dmap.transform, float(upper[:, 2].min())),
+        slab_seen=dmap.counts > density_map(inner, transform=dmap.transform).counts,
     )
     _, rooms = classical_rooms(evidence)
     cleaned = postprocess(rooms, ClassicalMetric(evidence).room_scores(rooms), dmap.transform)
