@@ -516,7 +516,8 @@ def compute_evidence(
     floor, door lintels close doors) unless that drops more than ``1 - upper_min_coverage`` of the
     long walls. Otherwise walls are the dense pixels of ``image`` (Otsu). ``slab_seen`` (H, W) bool, the
     pixels holding floor or ceiling points (point clouds), adds the walls whose own points are missing: the
-    straight unscanned lines between scanned floor that touch a wall (``floor_gaps``, ``floor_gap_m``).
+    straight unscanned lines between scanned floor that touch a wall (``floor_gaps``, ``floor_gap_m``), and
+    the floor sampled too sparsely for the scanned footprint (``slab_footprint``, ``sparse_floor_m``).
     """
     image = np.nan_to_num(np.asarray(image, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
     image = np.clip(image, 0.0, None)
