@@ -80,7 +80,7 @@ def bench_metric(scenes: list[Scene], weights: Path | None = None) -> dict:
 
         def cached_backward() -> None:
             f = index.clone().requires_grad_(True)
-            network.parts(features, f)[0].sum().backward()
+            network.parts(features, f, maps=density)[0].sum().backward()
 
         scores["ms_cached_forward_backward_256"] = time_ms(cached_backward)
     return scores

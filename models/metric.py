@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 import torch.nn.functional as nnf
@@ -141,6 +142,84 @@ def room_masks(index_image: torch.Tensor, min_area: float = MIN_ROOM_AREA) -> tu
     return masks[keep], torch.nonzero(keep.cpu()).flatten() + 1
 
 
+ROOM_EVIDENCE = 7  # per-room evidence features (``room_evidence``)
+BOX_LEVEL = 0.02  # a room's box holds its mask above this (soft F leaves faint values of index 1 everywhere)
+CORE_PX = 3  # px at the working resolution: a room's core lies this far inside its outline (clear of its own walls)
+
+
+def _dilate(masks: torch.Tensor | np.ndarray, radius: int) -> torch.Tensor | np.ndarray:
+    """Grey dilation of masks (H, W) by a (2 radius + 1)^2 square: two 1-D max pools on tensors (differentiable),
+    OpenCV on arrays (the same values; borders add nothing either way)."""
+    k = 2 * radius + 1
+    if isinstance(masks, np.ndarray):
+        return cv2.dilate(masks, np.ones((k, k), np.uint8))
+    rows = nnf.max_pool2d(masks[None, None], (1, k), stride=1, padding=(0, radius))
+    return nnf.max_pool2d(rows, (k, 1), stride=1, padding=(radius, 0))[0, 0]
+
+
+def _erode(masks: torch.Tensor | np.ndarray, radius: int) -> torch.Tensor | np.ndarray:
+    return -_dilate(-masks, radius)
+
+
+def _share(weights, values):
+    """Mean of ``values`` (H, W) weighted by ``weights`` (H, W)."""
+    return (weights * values).sum() / (weights.sum() + 1e-3)
+
+
+def room_evidence(masks: torch.Tensor, maps: torch.Tensor) -> torch.Tensor:
+    """Per-room evidence at the working resolution (R, ``ROOM_EVIDENCE``) of soft room masks (R, H, W) on the
+    evidence channels (C, H, W) (``models.segmenter.CHANNELS``); differentiable w.r.t. the masks when they
+    require a gradient (refinement), computed with OpenCV otherwise (training: the same values, faster).
+
+    Merged rooms show walls in their core, a room split off across open floor a border without walls and free
+    space just outside it: wall share of the core (``CORE_PX`` inside the outline), the core's wall and virtual
+    wall lengths per room side (sqrt of its area), the border band's share on walls or virtual walls (within
+    2 px), the ring just outside: free space without walls, and the room's and its core's free-space share.
+    Each room is read in its own box.
+    """
+    with torch.no_grad():
+        wall, interior, virtual = maps[1], maps[2], maps[3]
+        structure = _dilate(torch.maximum(wall, virtual).cpu().numpy(), 2)
+        evidence = [x.cpu().numpy() for x in (wall, interior, virtual)]
+    wall, interior, virtual = evidence
+    open_floor = interior * (1.0 - structure)
+    differentiable = masks.requires_grad
+    boxes = (masks.detach() > BOX_LEVEL).cpu().numpy()
+    values = masks if differentiable else masks.detach().cpu().numpy()
+    as_tensor = (lambda x: torch.from_numpy(x).to(masks)) if differentiable else (lambda x: x)
+    margin = CORE_PX + 1
+    h, w = masks.shape[-2:]
+    rows = []
+    for mask, box in zip(values, boxes, strict=True):
+        vs, us = np.nonzero(box)
+        if len(vs) == 0:
+            rows.append(masks.new_zeros(ROOM_EVIDENCE) if differentiable else np.zeros(ROOM_EVIDENCE, np.float32))
+            continue
+        crop = (
+            slice(max(0, vs.min() - margin), min(h, vs.max() + margin + 1)),
+            slice(max(0, us.min() - margin), min(w, us.max() + margin + 1)),
+        )
+        m = mask[crop]
+        core = _erode(m, CORE_PX)
+        border = m - _erode(m, 1)
+        ring = _dilate(m, 3) - m
+        wall_c, interior_c = as_tensor(wall[crop]), as_tensor(interior[crop])
+        side = m.sum() ** 0.5 + 1.0
+        features = [
+            _share(core, wall_c),
+            (core * wall_c).sum() / side,
+            (core * as_tensor(virtual[crop])).sum() / side,
+            _share(border, as_tensor(structure[crop])),
+            _share(ring, as_tensor(open_floor[crop])),
+            _share(m, interior_c),
+            _share(core, interior_c),
+        ]
+        rows.append(torch.stack(features) if differentiable else np.array(features, np.float32))
+    if not rows:
+        return masks.new_zeros((0, ROOM_EVIDENCE))
+    return torch.stack(rows) if differentiable else torch.from_numpy(np.stack(rows)).to(masks)
+
+
 def _conv(c_in: int, c_out: int, dilation: int = 1) -> nn.Sequential:
     return nn.Sequential(
         nn.Conv2d(c_in, c_out, 3, padding=dilation, dilation=dilation, bias=False),
@@ -161,6 +240,8 @@ class RoomMetricNetwork(nn.Module):
     - ``interior_pool`` (the shipped weights): also P averaged and max-pooled on the room's interior (its mask
       eroded by one feature cell, away from its own outline) and averaged on its border band (mask - interior):
       a wall crossing the interior marks rooms merged across it, a border without a wall a room split off;
+    - ``room_evidence``: also the room's evidence features at the working resolution (``room_evidence``: walls
+      in its core, walls along its border, open floor beyond it);
     - a counting head on P (softplus density, summed over the map) predicts the ground-truth rooms the plan
       leaves unmatched, u = max(0, #gt - R);
     - f = sum_i q_i e_i / (sum_i e_i + u) in [0, 1], as the target sum of matched IoUs / max(#gt, R).
@@ -176,12 +257,14 @@ class RoomMetricNetwork(nn.Module):
         evidence_channels: int = 4,
         metres_per_pixel: float | None = None,
         interior_pool: bool = False,
+        room_evidence: bool = False,
     ) -> None:
         super().__init__()
         self.width = width
         self.evidence_channels = evidence_channels
         self.metres_per_pixel = metres_per_pixel
         self.interior_pool = interior_pool
+        self.room_evidence = room_evidence
         w, d = width, 2 * width
         chans = [evidence_channels, w, 2 * w, 4 * w, 4 * w, 4 * w]
         self.encoder = nn.ModuleList([_block(a, b) for a, b in zip(chans[:-1], chans[1:], strict=True)])
@@ -190,7 +273,7 @@ class RoomMetricNetwork(nn.Module):
         nn.init.constant_(self.count.bias, -8.0)
         self.plan = nn.Sequential(_conv(d + 2, d), _conv(d, d, 2), _conv(d, d, 4))
         self.room_head = nn.Sequential(
-            nn.Linear((7 if interior_pool else 4) * d + 1, 2 * d),
+            nn.Linear((7 if interior_pool else 4) * d + 1 + (ROOM_EVIDENCE if room_evidence else 0), 2 * d),
             nn.ReLU(inplace=True),
             nn.Linear(2 * d, d),
             nn.ReLU(inplace=True),
@@ -220,12 +303,16 @@ class RoomMetricNetwork(nn.Module):
         features: torch.Tensor,
         index_image: torch.Tensor,
         sizes: list[tuple[int, int]] | None = None,
+        maps: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]], torch.Tensor]:
         """(f (B,), per example the decoded rooms' indices i, predicted matched IoUs q_i and room probabilities
         e_i (each (R_b,)), the predicted denominator sum e_i + u (B,)) on evidence features E (``encode``).
 
-        ``sizes``: each example's own (h, w) when the batch is zero-padded (its rooms and count are read there).
+        ``sizes``: each example's own (h, w) when the batch is zero-padded (its rooms and count are read there);
+        ``maps``: the evidence channels (B, C, H, W) of F's size, needed with ``room_evidence``.
         """
+        if self.room_evidence and (maps is None or maps.shape[-2:] != index_image.shape[-2:]):
+            raise InputError("this metric network reads the evidence maps beside F: pass maps of F's size")
         size = features.shape[-2:]
         plan = encode_plan(index_image)
         plan_small = nnf.adaptive_avg_pool2d(torch.cat([plan[:, :1], plan[:, 2:]], dim=1), size)
@@ -259,6 +346,8 @@ class RoomMetricNetwork(nn.Module):
                     (interior * pb[None]).flatten(2).amax(2),
                     (border * pb[None]).flatten(2).sum(2) / (border.flatten(2).sum(2) + 1e-3),
                 ]
+            if self.room_evidence:
+                pooled.append(room_evidence(masks, maps[b, :, :h, :w].clamp(0.0, 1.0)))  # type: ignore[index]
             x = torch.cat([*pooled, torch.log1p(area)[:, None] / 8.0], dim=1)
             q, e = torch.sigmoid(self.room_head(x)).unbind(1)
             denominator = unmatched + e.sum()
@@ -269,7 +358,7 @@ class RoomMetricNetwork(nn.Module):
 
     def forward(self, maps: torch.Tensor, index_image: torch.Tensor) -> torch.Tensor:
         check_inputs(maps, index_image, self.evidence_channels)
-        return self.parts(self.encode(maps), index_image)[0]
+        return self.parts(self.encode(maps), index_image, maps=maps)[0]
 
 
 def resample_index(index_image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -326,7 +415,7 @@ class EvidenceMetric:
         maps = self.maps(window)
         index = resample_index(index_image[None, None].to(maps.dtype), tuple(maps.shape[-2:]))
         if isinstance(self.network, RoomMetricNetwork) and not self.network.training:
-            return self.network.parts(self.encoded(window), index)[0][0]
+            return self.network.parts(self.encoded(window), index, maps=maps)[0][0]
         return self.network(maps, index)[0]
 
 

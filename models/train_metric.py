@@ -41,6 +41,7 @@ from services.errors import InputError
 
 EVIDENCE_CHANNELS = len(CHANNELS)
 WORK_MPP = 0.08
+ROOM_OPTIONS = ("interior_pool", "room_evidence")  # saved in the checkpoint's config when on
 
 ProgressFn = Callable[[int, int, dict], None]
 
@@ -68,6 +69,7 @@ class MetricTrainConfig:
     room_weight: float = 1.0  # rooms arch: weight of the per-room RMSE (q_i against the matched IoU)
     count_weight: float = 0.3  # rooms arch: weight of the log error of the predicted max(#gt, #rooms)
     interior_pool: bool = True  # rooms arch: also pool P on each room's interior and border band (merged / split)
+    room_evidence: bool = False  # rooms arch: per-room evidence features at full resolution (tried, not shipped)
     metres_per_pixel: float = WORK_MPP
     out: Path = field(default_factory=lambda: WEIGHTS)
 
@@ -279,7 +281,8 @@ def room_loss(
     features = network.encode(density)
     if plans_per_scene > 1:
         features = features.repeat_interleave(plans_per_scene, dim=0)
-    scores, rooms, counts = network.parts(features, index, sizes)
+    maps = density.repeat_interleave(plans_per_scene, dim=0) if network.room_evidence else None
+    scores, rooms, counts = network.parts(features, index, sizes, maps)
     rmse = _rmse(scores, target)
     q = torch.cat([r[1] for r in rooms])
     q_target = torch.cat([_room_target(e[3], r[0]) for e, r in zip(examples, rooms, strict=True)])
@@ -307,7 +310,11 @@ def train_metric(
     if config.inputs == "evidence":
         train = [s if isinstance(s, EvidenceScene) else evidence_scene(s, config.metres_per_pixel) for s in train]
         val = [s if isinstance(s, EvidenceScene) else evidence_scene(s, config.metres_per_pixel) for s in val]
-        extra = {"interior_pool": config.interior_pool} if config.arch == "rooms" else {}
+        extra = (
+            {"interior_pool": config.interior_pool, "room_evidence": config.room_evidence}
+            if config.arch == "rooms"
+            else {}
+        )
         network = ARCHS[config.arch](config.width, EVIDENCE_CHANNELS, config.metres_per_pixel, **extra)
     elif config.inputs == "density":
         network = MetricNetwork(width=config.width)
@@ -365,7 +372,7 @@ def save_metric(network: MetricNetwork, history: dict, path: Path) -> None:
             "width": network.width,
             "evidence_channels": network.evidence_channels,
             "metres_per_pixel": network.metres_per_pixel,
-            **({"interior_pool": True} if getattr(network, "interior_pool", False) else {}),
+            **{key: True for key in ROOM_OPTIONS if getattr(network, key, False)},
         },
         "state_dict": network.state_dict(),
         "final": history.get("final", {}),

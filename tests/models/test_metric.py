@@ -14,6 +14,7 @@ from models.metric import (
     RoomMetricNetwork,
     encode_plan,
     load_metric_network,
+    room_evidence,
     room_masks,
 )
 from models.scenes import scene_evidence
@@ -90,6 +91,62 @@ def test_room_network_ignores_the_room_order(scenes, interior_pool):
         for seed in (1, 2)
     ]
     assert torch.allclose(outs[0], outs[1], atol=1e-6)
+
+
+def _two_rooms() -> tuple[torch.Tensor, np.ndarray]:
+    """Evidence (4, 60, 90) of two 40 x 36 px rooms side by side, a 2 px wall between them, and their masks."""
+    maps = np.zeros((4, 60, 90), np.float32)
+    cv2.rectangle(maps[1], (4, 8), (85, 51), 1.0, 2)
+    maps[1, 8:52, 44:46] = 1.0
+    maps[2, 10:50, 6:44] = 1.0
+    maps[2, 10:50, 46:84] = 1.0
+    maps[2] *= 1.0 - maps[1]
+    maps[0] = maps[1]
+    masks = np.zeros((2, 60, 90), np.float32)
+    masks[0, 10:50, 6:44] = 1.0
+    masks[1, 10:50, 46:84] = 1.0
+    return torch.from_numpy(maps), masks
+
+
+def test_room_evidence_shows_walls_inside_merged_rooms_and_open_floor_beside_split_ones():
+    maps, masks = _two_rooms()
+    merged = masks.max(0)
+    merged[10:50, 44:46] = 1.0
+    half = masks[0].copy()
+    half[:, :25] = 0.0
+    rooms = torch.from_numpy(np.stack([masks[0], masks[1], merged, half]))
+    core_wall, core_wall_length, core_virtual, border_on_walls, open_ring, free, core_free = room_evidence(
+        rooms, maps
+    ).T.tolist()
+    assert core_wall[2] > 0.02 and core_wall_length[2] > 0.5  # the wall crosses the merged room's core
+    assert max(core_wall_length[:2]) < 0.05 and max(core_wall[:2]) < 0.01
+    assert core_virtual == [0.0] * 4
+    assert min(border_on_walls[:2]) > 0.9 and border_on_walls[3] < 0.8  # the split piece's cut lies on open floor
+    assert max(open_ring[:2]) < 0.05 and open_ring[3] > 0.15
+    assert min(free[:2]) > 0.95 and min(core_free[:2]) > 0.99
+
+
+def test_room_evidence_is_the_same_with_and_without_a_gradient_and_differentiable():
+    maps, masks = _two_rooms()
+    index = torch.from_numpy(masks[0] + 2 * masks[1])
+    index = torch.from_numpy(cv2.GaussianBlur(index.numpy(), (5, 5), 1.0))  # soft outlines, as the rasteriser's
+    fixed = room_evidence(room_masks(index)[0], maps)
+    soft = index.clone().requires_grad_(True)
+    traced = room_evidence(room_masks(soft)[0], maps)
+    assert torch.allclose(fixed, traced.detach(), atol=1e-5)
+    traced[:, 0].sum().backward()  # walls in the cores: moving the outlines changes them
+    assert soft.grad is not None and float(soft.grad.abs().sum()) > 0
+
+
+def test_room_evidence_networks_want_the_maps_beside_f():
+    maps, masks = _two_rooms()
+    network = RoomMetricNetwork(width=8, room_evidence=True).eval()
+    index = torch.from_numpy(masks[0] + 2 * masks[1])[None, None]
+    with torch.no_grad():
+        features = network.encode(maps[None])
+        assert network.parts(features, index, maps=maps[None])[0].shape == (1,)
+        with pytest.raises(InputError, match="evidence maps"):
+            network.parts(features, index)
 
 
 def test_bad_shapes_are_an_input_error():
@@ -224,6 +281,11 @@ def test_interior_pooling_is_saved_with_the_weights_and_older_room_checkpoints_l
     assert not older.interior_pool and torch.equal(older(maps, index), plain(maps, index))
     with pytest.raises(RuntimeError):  # the interior and border features widen the room head's input
         plain.load_state_dict(pooled.state_dict())
+    full = RoomMetricNetwork(8, 4, 0.08, interior_pool=True, room_evidence=True).eval()
+    save_metric(full, {}, tmp_path / "full.pt")
+    loaded = load_metric_network("cpu", path=tmp_path / "full.pt")
+    assert loaded.room_evidence and torch.equal(loaded(maps, index), full(maps, index))
+    assert not older.room_evidence and not pooled.room_evidence
 
 
 def test_evidence_network_wants_its_channels():
@@ -259,6 +321,15 @@ def test_tiny_evidence_training_saves_a_loadable_evidence_network(tmp_path, scen
     loaded = load_metric_network("cpu", path=tmp_path / "metric.pt")
     assert isinstance(loaded, RoomMetricNetwork) and loaded.interior_pool
     assert (loaded.evidence_channels, loaded.metres_per_pixel) == (4, 0.08)
+    assert np.isfinite(history["final"]["rmse"])
+
+
+def test_tiny_training_with_room_evidence_saves_it(tmp_path, scenes):
+    config = MetricTrainConfig(steps=2, batch_size=4, plans_per_scene=2, width=8, val_every=2, room_evidence=True)
+    config.val_plans_per_scene, config.ranking_plans_per_scene = 2, 2
+    network, history = train_metric(config, scenes[:3], scenes[3:])
+    save_metric(network, history, tmp_path / "metric.pt")
+    assert load_metric_network("cpu", path=tmp_path / "metric.pt").room_evidence
     assert np.isfinite(history["final"]["rmse"])
 
 
