@@ -183,17 +183,29 @@ def postprocess(
                 cut = largest_polygon(make_valid(poly.difference(other)))
                 poly = None if cut is None else cut.simplify(0.5)
         resolved[k] = (i, poly)
-    out = []
-    for i, poly in resolved:
+    kept: list[tuple[int, Polygon]] = []
+    for k in order:
+        i, poly = resolved[k]
         if poly is None:
             continue
         rings = clean_rings(_rings_of(poly), config)
         poly = valid_polygon(rings) if rings else None
+        # Cleaning merges the vertices of a shallow cut (a strip under merge_px deep) back over the better room.
+        poly = poly if poly is None else _cut_out(poly, [better for _, better in kept])
         if poly is None or poly.area < min_area:
             continue
         # Slivers: thinner than min_thickness on average (area / half perimeter).
         if poly.area / (poly.exterior.length / 2) < config.min_thickness_m / mpp / 2:
             continue
-        metric = shapely.transform(poly, lambda uv: transform.to_metres(uv))
-        out.append((metric, i))
-    return out
+        kept.append((i, poly))
+    return [(shapely.transform(poly, lambda uv: transform.to_metres(uv)), i) for i, poly in sorted(kept)]
+
+
+def _cut_out(poly: Polygon, others: Sequence[Polygon]) -> Polygon | None:
+    """``poly`` without the parts of ``others`` it overlaps by more than a pixel (its largest valid piece)."""
+    for other in others:
+        if poly.intersects(other) and poly.intersection(other).area > 1.0:
+            poly = largest_polygon(make_valid(poly.difference(other)))
+            if poly is None:
+                return None
+    return poly
