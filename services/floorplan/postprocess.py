@@ -38,6 +38,7 @@ class PostprocessConfig:
     regularise_deg: float = 20.0
     chamfer_m: float = 0.4
     slant_m: float = 1.5
+    overlap_px: float = 1.0  # overlaps left this deep by the final vertex merge are cut again (shallower stay)
     complete: bool = True
 
 
@@ -191,7 +192,7 @@ def postprocess(
         rings = clean_rings(_rings_of(poly), config)
         poly = valid_polygon(rings) if rings else None
         # Cleaning merges the vertices of a shallow cut (a strip under merge_px deep) back over the better room.
-        poly = poly if poly is None else _cut_out(poly, [better for _, better in kept])
+        poly = poly if poly is None else _cut_out(poly, [better for _, better in kept], config.overlap_px)
         if poly is None or poly.area < min_area:
             continue
         # Slivers: thinner than min_thickness on average (area / half perimeter).
@@ -201,10 +202,21 @@ def postprocess(
     return [(shapely.transform(poly, lambda uv: transform.to_metres(uv)), i) for i, poly in sorted(kept)]
 
 
-def _cut_out(poly: Polygon, others: Sequence[Polygon]) -> Polygon | None:
-    """``poly`` without the parts of ``others`` it overlaps by more than a pixel (its largest valid piece)."""
+def _depth(geometry: shapely.Geometry) -> float:
+    """Short side of the minimum rotated rectangle of ``geometry``."""
+    box = np.asarray(shapely.minimum_rotated_rectangle(geometry).exterior.coords)
+    sides = np.hypot(*np.diff(box[:3], axis=0).T)
+    return float(sides.min())
+
+
+def _cut_out(poly: Polygon, others: Sequence[Polygon], depth_px: float) -> Polygon | None:
+    """``poly`` without the parts of ``others`` it overlaps over more than a pixel's area and more than ``depth_px``
+    deep (the short side of the overlap's minimum rotated rectangle; its largest valid piece)."""
     for other in others:
-        if poly.intersects(other) and poly.intersection(other).area > 1.0:
+        if not poly.intersects(other):
+            continue
+        shared = poly.intersection(other)
+        if shared.area > 1.0 and _depth(shared) > depth_px:
             poly = largest_polygon(make_valid(poly.difference(other)))
             if poly is None:
                 return None

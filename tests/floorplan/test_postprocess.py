@@ -53,17 +53,20 @@ def test_lower_scored_room_gives_up_the_shared_area() -> None:
 
 
 def test_a_shallow_overlap_stays_cut_after_the_vertices_are_merged() -> None:
-    """s3d-sparse scene 11: a room reaching 1.5 px into the better room over part of its side; merging the cut's
-    vertices (under merge_px apart) used to put the strip back, and the evaluator counts both rooms as unclean."""
+    """s3d-sparse scene 11: a room reaching 2.5 px into the better room over part of its side; merging the cut's
+    vertices (under merge_px apart) used to put a wedge back, and the evaluator counts both rooms as unclean.
+    One under ``overlap_px`` deep stays."""
     frame = PixelTransform(origin_x=0.0, origin_y=10.0, metres_per_pixel=0.05, width=300, height=300)
     better = [_box(60, 20, 140, 100)]
-    worse = [np.array([[20, 98.5], [140, 98.5], [140, 160], [20, 160]], float)]
     config = PostprocessConfig(complete=False, regularise_deg=0)
-    out = {index: poly for poly, index in postprocess([better, worse], [0.8, 0.6], frame, config)}
-    assert set(out) == {0, 1}
-    assert out[0].intersection(out[1]).area < 1e-6
-    assert abs(out[0].area - (80 * 80) * 0.05**2) < 1e-6  # the better room is kept whole
-    assert out[1].area > (120 * 60) * 0.05**2
+    for depth, cut in ((2.5, True), (0.8, False)):
+        worse = [np.array([[20, 100 - depth], [140, 100 - depth], [140, 160], [20, 160]], float)]
+        out = {index: poly for poly, index in postprocess([better, worse], [0.8, 0.6], frame, config)}
+        assert set(out) == {0, 1}
+        assert abs(out[0].area - (80 * 80) * 0.05**2) < 1e-6  # the better room is kept whole
+        shared = out[0].intersection(out[1])
+        assert shared.area < 1e-6 if cut else 0 < shared.area < 80 * 1.0 * 0.05**2
+        assert out[1].area > (120 * 60) * 0.05**2
 
 
 def test_post_processing_squares_an_unsupported_diagonal_unless_walls_run_that_way() -> None:
