@@ -199,7 +199,8 @@ def postprocess(
         if poly.area / (poly.exterior.length / 2) < config.min_thickness_m / mpp / 2:
             continue
         kept.append((i, poly))
-    return [(shapely.transform(poly, lambda uv: transform.to_metres(uv)), i) for i, poly in sorted(kept)]
+    kept.sort(key=lambda item: item[0])
+    return [(shapely.transform(poly, lambda uv: transform.to_metres(uv)), i) for i, poly in kept]
 
 
 def _depth(geometry: shapely.Geometry) -> float:
