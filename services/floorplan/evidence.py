@@ -50,6 +50,10 @@ class EvidenceConfig:
     upper_min_coverage: float = 0.5
     wall_closing_m: float = 0.08
     dotted_gap_m: float = 0.25  # join collinear wall pieces this close along the dominant directions; 0: off
+    dotted_long_gap_m: float = 0.6  # ... and this close where the pieces run along the direction (sparse scans); 0: off
+    orientation_sigma_m: float = 0.4  # the scale of a wall pixel's local direction (structure tensor)
+    orientation_tolerance_deg: float = 15.0  # ... within this of a wall direction: the pixel runs along it
+    dotted_side_m: float = 0.1  # ... and the joined pixels lie farther than this across the line from other walls
     max_footprint_hole_m2: float = 12.0
     enclose_openings: bool = True  # unscanned floor enclosed by walls and bridged openings is floor
     floor_gap_m: float = 1.0  # unscanned lines this long between scanned floor are walls (point clouds); 0: off
@@ -267,19 +271,53 @@ def touching(mask: np.ndarray, other: np.ndarray, reach_px: int) -> np.ndarray:
     return keep[labels]
 
 
+def wall_orientation(wall: np.ndarray, sigma_px: float) -> np.ndarray:
+    """(H, W) radians in (-pi/2, pi/2]: the local direction along the walls of ``wall`` (H, W) bool, from the
+    structure tensor of the mask smoothed over ``sigma_px``. The dots of a dotted wall take the direction of the
+    line they form; where two walls meet at an angle, each keeps its own direction."""
+    mask = wall.astype(np.float32)
+    gu = cv2.Sobel(mask, cv2.CV_32F, 1, 0, ksize=3)
+    gv = cv2.Sobel(mask, cv2.CV_32F, 0, 1, ksize=3)
+    juu, jvv, juv = (cv2.GaussianBlur(g, (0, 0), sigma_px) for g in (gu * gu, gv * gv, gu * gv))
+    across = 0.5 * np.arctan2(2.0 * juv, juu - jvv)
+    return (across + np.pi) % np.pi - np.pi / 2
+
+
 def join_dotted_walls(
-    wall: np.ndarray, gap_px: float, min_run_px: float, theta: float, slanted: Sequence[float] = ()
+    wall: np.ndarray,
+    gap_px: float,
+    min_run_px: float,
+    theta: float,
+    slanted: Sequence[float] = (),
+    long_gap_px: float = 0.0,
+    sigma_px: float = 8.0,
+    tolerance: float = np.radians(15.0),
+    side_px: int = 2,
 ) -> np.ndarray:
     """``wall`` (H, W) bool with gaps of up to ``gap_px`` closed along the directions ``theta`` and
     ``theta + pi/2`` (and those of ``slanted``, modulo 90 degrees, radians), where the closed line is a straight
     run of at least ``min_run_px``: walls far from every station are sampled as dotted lines. Closing along
     the wall joins the dots without growing the wall sideways or closing doors wider than the gap; the run
-    test keeps the stair steps of walls in other directions and clutter as they were."""
+    test keeps the stair steps of walls in other directions and clutter as they were.
+
+    Gaps of up to ``long_gap_px`` (sparse scans) are closed between the pixels whose local direction
+    (``wall_orientation`` over ``sigma_px``) is within ``tolerance`` of the line's: across a wider gap the run
+    test alone would also join two walls that meet at an acute angle, cutting the corner between them. A pixel
+    this adds lies more than ``side_px`` across the line from other walls: a wall's dotted second face
+    beside its solid first one is no gap in a wall, and joining it would only thicken the wall."""
     src = wall.astype(np.uint8)
     joined = wall.copy()
+    along = wall_orientation(wall, sigma_px) if long_gap_px > gap_px else None
     for angle in wall_directions(theta, slanted):
         closed = cv2.morphologyEx(src, cv2.MORPH_CLOSE, line_kernel(gap_px, angle))
         joined |= cv2.morphologyEx(closed, cv2.MORPH_OPEN, line_kernel(min_run_px, angle)) > 0
+        if along is not None:
+            off = np.abs((along - angle + np.pi / 2) % np.pi - np.pi / 2)
+            pieces = ((closed > 0) & (off < tolerance)).astype(np.uint8)
+            bridged = cv2.morphologyEx(pieces, cv2.MORPH_CLOSE, line_kernel(long_gap_px, angle))
+            bridged = cv2.morphologyEx(bridged, cv2.MORPH_OPEN, line_kernel(min_run_px, angle)) > 0
+            beside = cv2.dilate(src, line_kernel(2 * side_px + 1, angle + np.pi / 2)) > 0
+            joined |= bridged & ((closed > 0) | ~beside)
     return joined
 
 
@@ -567,7 +605,17 @@ def compute_evidence(
         free &= ~gaps
     if config.dotted_gap_m > 0 and known_free is None:  # occupancy maps draw walls as solid lines
         slanted = slanted_angles(structural, direction, config.slanted_share) if config.slanted_share > 0 else []
-        joined = join_dotted_walls(wall, config.dotted_gap_m / mpp, config.min_wall_run_m / mpp, direction, slanted)
+        joined = join_dotted_walls(
+            wall,
+            config.dotted_gap_m / mpp,
+            config.min_wall_run_m / mpp,
+            direction,
+            slanted,
+            config.dotted_long_gap_m / mpp,
+            config.orientation_sigma_m / mpp,
+            np.radians(config.orientation_tolerance_deg),
+            max(1, int(round(config.dotted_side_m / mpp))),
+        )
         free &= ~joined
         wall = joined
         structural = long_walls(wall, config.structural_wall_m / mpp)

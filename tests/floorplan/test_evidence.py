@@ -16,6 +16,7 @@ from services.floorplan.evidence import (
     prune_spurs,
     slanted_angles,
     upper_band,
+    wall_orientation,
 )
 from tests.floorplan.synthetic import draw_map, rect
 
@@ -239,6 +240,50 @@ def test_a_dotted_wall_in_a_slanted_direction_is_joined_along_it() -> None:
     assert joined[span, span].all()
     assert (join_dotted_walls(wall, gap_px=6, min_run_px=12, theta=0.0)[span, span] == wall[span, span]).all()
     assert not joined[span[:-1] + 1, span[:-1]].any()  # not grown sideways
+
+
+def test_a_sparsely_dotted_wall_is_joined_across_long_gaps_but_a_door_stays_open() -> None:
+    """A far wall of a sparse scan: 2 px dots 12 px apart (10 px gaps, 0.5 m at 0.05 m/px), one dot missing
+    where a 22 px door is."""
+    wall = np.zeros((100, 240), bool)
+    for x in range(10, 227, 12):
+        wall[50, x : x + 2] = x != 118
+    short = join_dotted_walls(wall, gap_px=5, min_run_px=12, theta=0.0)
+    joined = join_dotted_walls(wall, gap_px=5, min_run_px=12, theta=0.0, long_gap_px=12, sigma_px=8)
+    assert (short == wall).all()  # the short join alone leaves the dots as they were
+    assert joined[50, 10:108].all() and joined[50, 130:228].all()
+    assert not joined[50, 108:130].any()  # the door, wider than the long gap, stays open
+    assert not joined[[49, 51]].any()  # the wall does not grow sideways
+
+
+def test_long_gaps_are_not_closed_in_a_dotted_face_beside_a_solid_wall() -> None:
+    """A solid wall (rows 50-51, x 20-219) with its second face seen as dots 12 px apart two rows below it: joining the
+    dots would only thicken the wall, so the long join leaves them; the same dots alone are joined."""
+    dots = np.zeros((100, 240), bool)
+    for x in range(22, 216, 12):
+        dots[53, x : x + 2] = True
+    solid = dots.copy()
+    solid[50:52, 20:220] = True
+    args = {"gap_px": 5, "min_run_px": 12, "theta": 0.0, "long_gap_px": 12, "sigma_px": 8, "side_px": 2}
+    assert (join_dotted_walls(solid, **args) == join_dotted_walls(solid, 5, 12, 0.0)).all()
+    assert join_dotted_walls(dots, **args)[53, 22:216].all()
+
+
+def test_long_gaps_are_not_closed_across_the_corner_of_two_walls_at_an_acute_angle() -> None:
+    """Two 3 px walls meeting at 40 degrees: a long join along the rows would cut the corner between them, but
+    the pixels there run in the walls' own directions (``wall_orientation``), so the long join adds nothing."""
+    img = np.zeros((160, 200), np.uint8)
+    angle = np.radians(40.0)
+    cv2.line(img, (20, 140), (180, 140), 1, 3)
+    cv2.line(img, (20, 140), (int(20 + 170 * np.cos(angle)), int(140 - 170 * np.sin(angle))), 1, 3)
+    wall = img > 0
+    short = join_dotted_walls(wall, gap_px=5, min_run_px=12, theta=0.0)
+    joined = join_dotted_walls(wall, gap_px=5, min_run_px=12, theta=0.0, long_gap_px=12, sigma_px=8)
+    assert (joined == short).all()
+    assert not (join_dotted_walls(wall, gap_px=12, min_run_px=12, theta=0.0) == short).all()  # a plain long close
+    along = np.degrees(wall_orientation(wall, sigma_px=8))
+    assert abs(along[140, 120]) < 3
+    assert abs(abs(along[int(140 - 100 * np.sin(angle)), int(20 + 100 * np.cos(angle))]) - 40) < 3
 
 
 def test_upper_band_sits_above_furniture_and_below_the_ceiling() -> None:

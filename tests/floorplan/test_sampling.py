@@ -51,10 +51,12 @@ def test_a_dense_scan_keeps_its_resolution():
     assert load_levels(scene.points, FloorplanOptions())[0].density.transform.metres_per_pixel == native
 
 
-def test_a_sparse_scan_gets_a_coarser_map_and_finds_more_rooms():
+def test_a_sparse_scan_gets_a_coarser_map_and_finds_most_rooms_at_either_resolution():
     """35,000 points per storey (a tenth of the preset's): at the dense scans' resolution the far floor is
-    specks and walls are dots, rooms merge and go missing (the floor's own points, ``slab_footprint``, recover
-    part of the far floor at any resolution: 27 rooms of 37 at the native one, 30 at the coarser)."""
+    specks and walls are dots. The floor's own points (``slab_footprint``) recover the far floor and the
+    long-gap join of dotted walls (``join_dotted_walls``) their walls: 33 rooms of 37 at the native resolution
+    (27 without the join), 31 at the coarser one. The coarser map's gain shows over many scans (bench
+    ``hard`` and ``s3d-sparse``), not on these three."""
     correct = {"adaptive": 0, "native": 0}
     truth = 0
     for index in (4, 9, 12):
@@ -66,8 +68,8 @@ def test_a_sparse_scan_gets_a_coarser_map_and_finds_more_rooms():
         for name, result in (("adaptive", adaptive), ("native", fixed)):
             correct[name] += evaluate_plan(result.plan, scene.plan).correct_rooms
         truth += len(scene.plan.rooms)
-    assert correct["adaptive"] >= correct["native"] + 3
     assert correct["adaptive"] >= 0.8 * truth
+    assert correct["native"] >= 0.8 * truth
 
 
 def test_a_given_resolution_is_kept_however_sparse_the_scan():
