@@ -27,6 +27,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--cache", type=Path, default=None, help="simulated-scene cache (default STORAGE_DIR/sim_cache)"
     )
+    parser.add_argument(
+        "--room-evidence",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="metric only: the per-room evidence features (models.metric.room_evidence; default on, as shipped)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -43,6 +49,10 @@ def _config(args: argparse.Namespace):
             setattr(config, name, value)
     from services.errors import InputError
 
+    if getattr(args, "room_evidence", None) is not None:
+        if args.model != "metric":
+            raise InputError("--room-evidence applies to the metric network only")
+        config.room_evidence = args.room_evidence
     if config.steps < 1 or config.train_scenes < 1 or config.val_scenes < 1 or config.batch_size < 1:
         raise InputError("steps, train-scenes, val-scenes and batch-size must be positive")
     return config

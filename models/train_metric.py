@@ -69,7 +69,7 @@ class MetricTrainConfig:
     room_weight: float = 1.0  # rooms arch: weight of the per-room RMSE (q_i against the matched IoU)
     count_weight: float = 0.3  # rooms arch: weight of the log error of the predicted max(#gt, #rooms)
     interior_pool: bool = True  # rooms arch: also pool P on each room's interior and border band (merged / split)
-    room_evidence: bool = False  # rooms arch: per-room evidence features at full resolution (tried, not shipped)
+    room_evidence: bool = True  # rooms arch: per-room evidence features at the working resolution (merged / split)
     metres_per_pixel: float = WORK_MPP
     out: Path = field(default_factory=lambda: WEIGHTS)
 

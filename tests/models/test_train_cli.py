@@ -22,3 +22,16 @@ def test_train_metric_command_writes_weights_and_curve(tmp_path):
 def test_bad_arguments_are_reported(capsys):
     assert main(["train", "metric", "--steps", "0"]) == 2
     assert "must be positive" in capsys.readouterr().err
+
+
+def test_room_evidence_flag_sets_the_metric_option_only(capsys):
+    import argparse
+
+    from cli.train import _config, register
+
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    assert _config(parser.parse_args(["train", "metric"])).room_evidence is True  # the shipped recipe
+    assert _config(parser.parse_args(["train", "metric", "--no-room-evidence"])).room_evidence is False
+    assert main(["train", "segmenter", "--room-evidence"]) == 2
+    assert "metric network only" in capsys.readouterr().err
