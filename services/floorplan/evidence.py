@@ -272,7 +272,7 @@ def touching(mask: np.ndarray, other: np.ndarray, reach_px: int) -> np.ndarray:
 
 
 def wall_orientation(wall: np.ndarray, sigma_px: float) -> np.ndarray:
-    """(H, W) radians in (-pi/2, pi/2]: the local direction along the walls of ``wall`` (H, W) bool, from the
+    """(H, W) radians in [-pi/2, pi/2): the local direction along the walls of ``wall`` (H, W) bool, from the
     structure tensor of the mask smoothed over ``sigma_px``. The dots of a dotted wall take the direction of the
     line they form; where two walls meet at an angle, each keeps its own direction."""
     mask = wall.astype(np.float32)
