@@ -1,4 +1,4 @@
-"""Engine benchmark: rasteriser speed (bounding boxes vs full image) and search quality.
+"""Engine benchmark: rasteriser speed (bounding boxes vs full image vs edge band) and search quality.
 
     .venv/bin/python bench/engine.py [--games 100] [--repeats 20]
 
@@ -88,16 +88,25 @@ def bench_render(repeats: int) -> dict:
     }
     res["speedup"] = res["naive_ms"] / res["bbox_ms"]
     res["speedup_min"] = res["naive_min_ms"] / res["bbox_min_ms"]
+    res["edge_band_ms"] = time_call(lambda: band(polys, 256), repeats)
+    res["edge_band_speedup"] = res["bbox_ms"] / res["edge_band_ms"]
     big = plan(40, 1500)
     boxes = rasterize_boxes(big, 1500, 1500)
     held = sum(c.numel() for _, c, _, _ in boxes.blocks)
     res["large"] = {
         "plan": "40 rooms x 8 vertices, 1500x1500, forward + backward",
         "bbox_ms": time_call(lambda: coverage(rasterize_boxes(big, 1500, 1500)).sum().backward(), 2),
+        "edge_band_ms": time_call(lambda: band(big, 1500), 2),
         "mask_elements_held": held,
         "dense_elements": 40 * 1500 * 1500,
     }
+    res["large"]["edge_band_speedup"] = res["large"]["bbox_ms"] / res["large"]["edge_band_ms"]
     return res
+
+
+def band(polys: list[list[torch.Tensor]], size: int) -> None:
+    """Forward + backward of the coverage with the soft winding only within 4 px of the edges."""
+    coverage(rasterize_boxes(polys, size, size, edge_band=4.0)).sum().backward()
 
 
 def greedy(toy) -> tuple[float, int]:
@@ -232,10 +241,16 @@ def main() -> None:
     print(f"    naive {render['naive_ms']:8.2f} ({render['naive_min_ms']:.2f})")
     print(f"    ratio naive / bbox {render['speedup']:.1f}x ({render['speedup_min']:.1f}x)")
     print(f"    bbox forward only (no grad) {render['bbox_forward_only_ms']:.2f}")
+    print(
+        f"    edge band (4 px) {render['edge_band_ms']:.2f}, ratio bbox / edge band {render['edge_band_speedup']:.1f}x"
+    )
     large = render["large"]
     print(
         f"  {large['plan']}: bbox {large['bbox_ms']:.1f} ms, mask elements held {large['mask_elements_held']:,} "
         f"vs dense {large['dense_elements']:,}"
+    )
+    print(
+        f"    edge band (4 px) {large['edge_band_ms']:.1f} ms, ratio bbox / edge band {large['edge_band_speedup']:.1f}x"
     )
     search = bench_search(args.games)
     print(f"\nSearch on {args.games} seeded toy games (6-8 levels, 3-4 proposals + empty), N = 500")

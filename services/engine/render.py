@@ -19,7 +19,9 @@ makes unit-square coordinates of a 256 px map, the paper's density-map size).
 The winding is evaluated only inside each polygon's
 bounding box grown by ``pad`` pixels (zero elsewhere), batched over polygons in memory-bounded
 chunks (a polygon too large for one chunk is evaluated in row bands), with a hand-written
-backward pass (the rasteriser is the inner loop of refinement).
+backward pass (the rasteriser is the inner loop of refinement). With ``edge_band`` the soft winding
+is evaluated only on the pixels near the edges and the exact winding number elsewhere
+(``winding``): a polygon then costs its perimeter instead of its area (large floors).
 """
 
 from __future__ import annotations
@@ -28,8 +30,10 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
+from services.engine.winding import SoftWindingPoints, band_pixels, exact_winding
 from services.errors import InputError, LimitExceeded
 
 #: Largest number of (ring, edge, pixel) winding terms evaluated at once; bounds peak memory.
@@ -196,6 +200,44 @@ def _validate(polygons: Sequence[Sequence[torch.Tensor]], height: int, width: in
                 raise InputError(f"polygon {i} ring {j} must be floating point, got {ring.dtype}")
 
 
+def _edge_band_winding(
+    ring_a: torch.Tensor,
+    ring_b: torch.Tensor,
+    local: torch.Tensor,
+    t0: torch.Tensor,
+    l0: torch.Tensor,
+    shape: tuple[int, int],
+    outlines: list[list[np.ndarray]],
+    c: float,
+    edge_band: float,
+) -> torch.Tensor:
+    """2 pi times the winding (Rc, ch, cw) of a chunk's rings (edges ``ring_a`` -> ``ring_b``, of polygon slot
+    ``local``) on its polygons' crops at (``t0``, ``l0``): exact, with the soft winding on the pixels within
+    ``edge_band`` of each polygon's ``outlines`` (its rings as arrays)."""
+    ch, cw = shape
+    n_rings, n_edges = ring_a.shape[:2]
+    exact = exact_winding(ring_a.detach(), ring_b.detach(), t0[local], l0[local], ch, cw)
+    tops, lefts = t0.tolist(), l0.tolist()
+    near = [band_pixels(rings, tops[j], lefts[j], ch, cw, edge_band) for j, rings in enumerate(outlines)]
+    # Padding points go to one extra column past the crop, dropped below (no duplicate indices in the crop).
+    index = np.full((len(near), max(1, max(len(n) for n in near))), ch * cw, dtype=np.int64)
+    for j, n in enumerate(near):
+        index[j, : len(n)] = n
+    at = torch.from_numpy(index).to(ring_a.device)[local]  # (Rc, P)
+    pu = (l0[local, None] + at % cw).to(ring_a.dtype)
+    pv = (t0[local, None] + at // cw).to(ring_a.dtype)
+    step = max(1, CHUNK_ELEMENTS // max(1, n_rings * n_edges))
+    soft = torch.cat(
+        [
+            SoftWindingPoints.apply(ring_a, ring_b, pu[:, s : s + step], pv[:, s : s + step], c)
+            for s in range(0, at.shape[1], step)
+        ],
+        dim=1,
+    )
+    flat = torch.cat([exact.reshape(n_rings, -1) * (2.0 * math.pi), exact.new_zeros(n_rings, 1)], dim=1)
+    return flat.scatter(1, at, soft)[:, :-1].reshape(n_rings, ch, cw)
+
+
 def rasterize_boxes(
     polygons: Sequence[Sequence[torch.Tensor]],
     height: int,
@@ -204,10 +246,14 @@ def rasterize_boxes(
     sharpness: float = 1000.0,
     pad: int = 2,
     unit: float = 32.0,
+    edge_band: float | None = None,
 ) -> BoxMasks:
     """Soft masks R(P_i) of the polygons as bounding-box crops (see module doc for conventions).
 
     Device and dtype follow the first ring. Differentiable w.r.t. every ring's vertices.
+    ``edge_band`` (px): evaluate the soft winding only within about this distance of the edges and the
+    exact winding number elsewhere (``winding``; cost ~ perimeter instead of area, no gradient from the
+    soft tails beyond the band); None: the soft winding everywhere in the box.
     """
     _validate(polygons, height, width)
     if len(polygons) == 0:
@@ -250,13 +296,14 @@ def rasterize_boxes(
         order = sorted(range(n_poly), key=lambda i: -ext_l[i][0] * ext_l[i][1])
 
     # Chunks of polygons of similar box size (sorted by area), each padded to its own largest box.
+    per_pixel = n_edges if edge_band is None else 1  # winding terms per ring and box pixel
     chunks: list[list[int]] = []
     cur: list[int] = []
     for p in order:
         cand = [*cur, p]
         hh = max(ext_l[q][1] for q in cand)
         ww = max(ext_l[q][0] for q in cand)
-        if cur and sum(len(ring_of_poly[q]) for q in cand) * n_edges * hh * ww > CHUNK_ELEMENTS:
+        if cur and sum(len(ring_of_poly[q]) for q in cand) * per_pixel * hh * ww > CHUNK_ELEMENTS:
             chunks.append(cur)
             cand = [p]
         cur = cand
@@ -278,11 +325,15 @@ def rasterize_boxes(
         ring_b = nxt if ring_a is padded else nxt[ridx]
         gv = (t0[local, None] + torch.arange(ch, device=dev)).to(dtype)  # (Rc, ch)
         gu = (l0[local, None] + torch.arange(cw, device=dev)).to(dtype)  # (Rc, cw)
-        # One polygon alone can exceed the budget (a corridor of a large floor): evaluate it in row bands.
-        band = max(1, CHUNK_ELEMENTS // max(1, len(rings) * n_edges * cw))
-        wind = torch.cat(
-            [_SoftWinding.apply(ring_a, ring_b, gu, gv[:, r : r + band], c) for r in range(0, ch, band)], dim=1
-        )  # (Rc, ch, cw)
+        if edge_band is None:
+            # One polygon alone can exceed the budget (a corridor of a large floor): evaluate it in row bands.
+            band = max(1, CHUNK_ELEMENTS // max(1, len(rings) * n_edges * cw))
+            wind = torch.cat(
+                [_SoftWinding.apply(ring_a, ring_b, gu, gv[:, r : r + band], c) for r in range(0, ch, band)], dim=1
+            )  # (Rc, ch, cw)
+        else:
+            outlines = [[flat_rings[k].detach().cpu().numpy() for k in ring_of_poly[p]] for p in chunk]
+            wind = _edge_band_winding(ring_a, ring_b, local, t0, l0, (ch, cw), outlines, c, edge_band)
         wind = wind * (ring_sign[ridx] / (2.0 * math.pi))[:, None, None]
         poly = wind if len(rings) == len(chunk) else wind.new_zeros(len(chunk), ch, cw).index_add(0, local, wind)
         rows = torch.arange(ch, device=dev)[None, :] + t0[:, None]

@@ -35,6 +35,10 @@ from services.floorplan.metric import SceneMetric, Window
 #: the soft edge of a 50 px edge about half a pixel wide, so R(P) is nearly binary one pixel off the edge
 #: yet still has a gradient on the pixels the edge crosses (the engine's 256 leaves long soft tails).
 RENDER_UNIT = 64.0
+#: Pixels from the edges within which R(P) is the soft winding (``render.rasterize_boxes(edge_band=...)``);
+#: beyond it the exact winding number: at 4 px the masks differ from the soft winding everywhere by at most
+#: about 0.06 and the vertex gradients by about 2%, and a polygon costs its perimeter instead of its area.
+RENDER_BAND = 4.0
 SIGMA_1 = 0.1
 SIGMA_2 = 0.08
 COS_30 = math.cos(math.pi / 6)
@@ -133,8 +137,10 @@ class FloorplanObjective:
         refinement: Weights = REFINEMENT,
         scoring: Weights = SCORING,
         render_unit: float = RENDER_UNIT,
+        render_band: float | None = RENDER_BAND,
     ) -> None:
         self.render_unit = render_unit
+        self.render_band = render_band
         self.metric = metric
         self.window = window
         u0, v0, u1, v1 = window
@@ -151,7 +157,7 @@ class FloorplanObjective:
 
     def render(self, polygons: Sequence[Sequence[torch.Tensor]]) -> RenderedPlan:
         local = [[ring - self.offset.to(ring) for ring in rings] for rings in polygons]
-        masks = rasterize_boxes(local, self.height, self.width, unit=self.render_unit)
+        masks = rasterize_boxes(local, self.height, self.width, unit=self.render_unit, edge_band=self.render_band)
         ones = torch.ones(len(polygons), dtype=self.density.dtype, device=self.density.device)
         order = torch.arange(1, len(polygons) + 1, dtype=self.density.dtype, device=self.density.device)
         return RenderedPlan(masks, masks.weighted_sum(ones), masks.weighted_sum(order))
