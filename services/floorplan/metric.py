@@ -60,6 +60,27 @@ def soft_edges(image: torch.Tensor) -> torch.Tensor:
     return torch.tanh(du + dv)
 
 
+def one_lobe(mask: np.ndarray, kernel_px: int) -> bool:
+    """Whether an erosion of a uint8 mask by a kernel ``kernel_px`` wide leaves at most one lobe (besides a few
+    pixels at acute tips), known without eroding: its largest region is convex up to its pixel staircase (no
+    convexity defect deeper than a pixel) and has no holes, and its other regions (where the soft boundaries of
+    F pass through this room's index) are each narrower than the kernel, so the erosion removes them."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return True
+    outline = max(contours, key=cv2.contourArea)
+    if any(min(cv2.boundingRect(c)[2:]) >= kernel_px for c in contours if c is not outline):
+        return False
+    try:
+        defects = cv2.convexityDefects(outline, cv2.convexHull(outline, returnPoints=False))
+    except cv2.error:  # a self-touching outline
+        return False
+    if defects is not None and defects[:, 0, 3].max() > 256:  # depths in 1/256 px
+        return False
+    filled = cv2.drawContours(np.zeros_like(mask), [outline], -1, 1, thickness=-1)
+    return not bool((filled > mask).any())
+
+
 @dataclass
 class ClassicalMetric:
     """The classical stand-in for the metric network (module docstring); ``beta`` weighs the boundary term."""
@@ -145,7 +166,7 @@ class ClassicalMetric:
                 inside += int((cv2.erode(mask, inner_virtual) * virtual[rows, cols]).sum())
             outline = area - int(cv2.erode(mask, np.ones((3, 3), np.uint8)).sum())
             walls += min(1.0, inside / max(outline, 1))
-            if area >= 2 * min_lobe:
+            if area >= 2 * min_lobe and not one_lobe(mask, 2 * radius + 1):
                 _, _, stats, _ = cv2.connectedComponentsWithStats(cv2.erode(mask, neck), connectivity=4)
                 necked += float(int((stats[1:, cv2.CC_STAT_AREA] >= min_lobe).sum()) > 1)
         return necked / count, walls / count

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from services.floorplan.evidence import compute_evidence
-from services.floorplan.metric import ClassicalMetric
+from services.floorplan.metric import ClassicalMetric, one_lobe
 from services.floorplan.segments import ClassicalSegmenter
 from tests.floorplan.synthetic import WALL, draw_map, rect
 
@@ -96,3 +96,47 @@ def test_shape_penalties_on_room_boxes_equal_whole_window_erosions(stub_scene):
             crop = labels[v0:v1, u0:u1]
             got = metric.shape_penalties(torch.tensor(crop, dtype=torch.float32), window)
             assert got == pytest.approx(_whole_window_penalties(metric, crop, window), abs=1e-12)
+
+
+def _lobes(mask: np.ndarray, kernel_px: int, min_px: int = 1) -> int:
+    eroded = cv2.erode(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (kernel_px, kernel_px)))
+    _, _, stats, _ = cv2.connectedComponentsWithStats(eroded, connectivity=4)
+    return int((stats[1:, cv2.CC_STAT_AREA] >= min_px).sum())
+
+
+def test_one_lobe_skips_convex_rooms_only():
+    room = np.zeros((120, 160), np.uint8)
+    cv2.fillPoly(room, [np.array([[10, 12], [150, 8], [146, 110], [14, 104]])], 1)
+    assert one_lobe(room, 27) and _lobes(room, 27) == 1
+    strays = room.copy()
+    cv2.line(strays, (0, 116), (159, 116), 1, 1)  # F passing this room's index along another room's border
+    assert one_lobe(strays, 27)
+    blob = room.copy()
+    cv2.rectangle(blob, (0, 0), (3, 100), 1, -1)
+    assert one_lobe(blob, 27)  # 4 px wide: the erosion removes it
+    wide = np.zeros((120, 200), np.uint8)
+    wide[:, :160] = room
+    wide[20:60, 165:200] = 1
+    assert not one_lobe(wide, 27) and _lobes(wide, 27) == 2
+    dumbbell = np.zeros((80, 200), np.uint8)
+    dumbbell[10:70, 10:90] = dumbbell[10:70, 110:190] = dumbbell[35:50, 90:110] = 1
+    assert not one_lobe(dumbbell, 27) and _lobes(dumbbell, 27) == 2
+    holed = room.copy()
+    holed[40:80, 50:110] = 0
+    assert not one_lobe(holed, 27)
+
+
+def test_one_lobe_is_never_wrong_on_random_polygons():
+    rng = np.random.default_rng(5)
+    skipped = 0
+    for _ in range(300):
+        n = int(rng.integers(3, 12))
+        angles = np.sort(rng.uniform(0, 2 * np.pi, n))
+        radii = rng.uniform(15, 60, n) if rng.random() < 0.5 else np.full(n, rng.uniform(15, 60))
+        points = np.round(np.array([64, 64]) + radii[:, None] * np.stack([np.cos(angles), np.sin(angles)], 1))
+        mask = np.zeros((128, 128), np.uint8)
+        cv2.fillPoly(mask, [points.astype(np.int32)], 1)
+        if one_lobe(mask, 27):
+            skipped += 1
+            assert _lobes(mask, 27, min_px=20) <= 1  # the neck test counts lobes of 0.5 m2, 139 px at 0.06 m/px
+    assert skipped >= 100  # the convex ones (about half) are skipped
