@@ -39,6 +39,7 @@ class PostprocessConfig:
     chamfer_m: float = 0.4
     slant_m: float = 1.5
     overlap_px: float = 1.0  # overlaps left this deep by the final vertex merge are cut again (shallower stay)
+    tidy_px: float = 1.5  # vertices that cut leaves closer than this merge (its slivers at a neighbour's corner)
     complete: bool = True
 
 
@@ -193,6 +194,7 @@ def postprocess(
         poly = valid_polygon(rings) if rings else None
         # Cleaning merges the vertices of a shallow cut (a strip under merge_px deep) back over the better room.
         poly = poly if poly is None else _cut_out(poly, [better for _, better in kept], config.overlap_px)
+        poly = poly if poly is None else _tidy(poly, config)
         if poly is None or poly.area < min_area:
             continue
         # Slivers: thinner than min_thickness on average (area / half perimeter).
@@ -201,6 +203,14 @@ def postprocess(
         kept.append((i, poly))
     kept.sort(key=lambda item: item[0])
     return [(shapely.transform(poly, lambda uv: transform.to_metres(uv)), i) for i, poly in kept]
+
+
+def _tidy(poly: Polygon, config: PostprocessConfig) -> Polygon | None:
+    """``poly`` without vertices closer than ``tidy_px`` and the straight vertices that leaves."""
+    rings = [
+        drop_straight_vertices(merge_close_vertices(r, config.tidy_px), config.straight_deg) for r in _rings_of(poly)
+    ]
+    return valid_polygon(rings) if len(rings[0]) >= 3 else None
 
 
 def _depth(geometry: shapely.Geometry) -> float:

@@ -79,3 +79,27 @@ def test_post_processing_squares_an_unsupported_diagonal_unless_walls_run_that_w
     assert len(square.exterior.coords) == 5 and abs(square.area - 4.0 * 3.0) < 1e-6
     ((kept, _),) = postprocess([[ring]], [1.0], frame, config, theta=0.0, wall=wall, slanted=[np.pi / 4])
     assert len(kept.exterior.coords) == 6
+
+
+def test_no_slivers_of_vertices_where_a_room_is_cut_at_a_better_rooms_corner() -> None:
+    # s3d-plans scene 8: the final cut against the better room left three vertices within 0.7 px of each other.
+    frame = PixelTransform(origin_x=0.0, origin_y=20.0, metres_per_pixel=0.05, width=400, height=400)
+    hall = np.array(
+        [[57.2, 196.3], [57.7, 230.4], [119.2, 230.6], [124.5, 246.6], [172.2, 230.4], [172.5, 324.7], [247.3, 323.3]]
+        + [[247.3, 282.1], [276.8, 281.4], [276.3, 228.9], [321.6, 228.0], [321.3, 201.6], [282.6, 202.3]]
+        + [[283.8, 105.6], [196.2, 102.2], [193.5, 197.7]]
+    )
+    room = np.array([[143.3, 232.4], [142.5, 244.7], [128.1, 244.1], [128.0, 323.2], [172.5, 324.3], [172.6, 231.8]])
+
+    def closest_vertices(config: PostprocessConfig) -> float:
+        out = postprocess([[hall], [room]], [0.69, 0.72], frame, config)
+        assert len(out) == 2
+        gaps = []
+        for poly, _ in out:
+            px = frame.to_pixels(np.asarray(poly.exterior.coords)[:-1])
+            gaps.append(np.hypot(*(np.roll(px, -1, 0) - px).T).min())
+        return min(gaps)
+
+    plain = PostprocessConfig(complete=False, regularise_deg=0)
+    assert closest_vertices(plain) >= plain.tidy_px
+    assert closest_vertices(PostprocessConfig(complete=False, regularise_deg=0, tidy_px=0.0)) < 1.0  # without: slivers
