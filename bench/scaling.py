@@ -21,7 +21,8 @@ threads spin while they wait for each other), so timings with several threads me
 
 Memory: the process's address space is capped (``--max-memory-gb``, default 12) so that a run that
 needs more fails with an error row instead of waking the kernel's OOM killer on a shared machine
-("full" on office_g asked for 5.4 GB in one tensor of the soft rasteriser and was OOM-killed at 24 GB).
+("full" on office_g asked for 5.4 GB in one tensor of the soft rasteriser and was OOM-killed at 24 GB;
+with the edge band, ``FloorplanObjective.render_band``, it needs under 3 GB).
 
     .venv/bin/python bench/scaling.py [--methods classical,full] [--iterations 500] [--count 4]
         [--large-count 2] [--office-count 2] [--maps Freiburg52_scan | NAME,NAME | all | none]
