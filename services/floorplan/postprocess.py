@@ -177,14 +177,8 @@ def postprocess(
     resolved: list[tuple[int, Polygon | None]] = list(cleaned)
     for rank, k in enumerate(order):
         i, poly = cleaned[k]
-        for better in order[:rank]:
-            other = resolved[better][1]
-            if poly is None:
-                break
-            if other is not None and poly.intersects(other) and poly.intersection(other).area > 1.0:
-                cut = largest_polygon(make_valid(poly.difference(other)))
-                poly = None if cut is None else cut.simplify(0.5)
-        resolved[k] = (i, poly)
+        better = [other for b in order[:rank] if (other := resolved[b][1]) is not None]
+        resolved[k] = (i, _cut_out(poly, better, simplify_px=0.5))
     kept: list[tuple[int, Polygon]] = []
     for k in order:
         i, poly = resolved[k]
@@ -220,15 +214,20 @@ def _depth(geometry: shapely.Geometry) -> float:
     return float(sides.min())
 
 
-def _cut_out(poly: Polygon, others: Sequence[Polygon], depth_px: float) -> Polygon | None:
+def _cut_out(
+    poly: Polygon, others: Sequence[Polygon], depth_px: float = 0.0, simplify_px: float = 0.0
+) -> Polygon | None:
     """``poly`` without the parts of ``others`` it overlaps over more than a pixel's area and more than ``depth_px``
-    deep (the short side of the overlap's minimum rotated rectangle; its largest valid piece)."""
+    deep (the short side of the overlap's minimum rotated rectangle; 0: any depth), keeping the largest valid
+    piece of each cut, simplified by ``simplify_px`` (Douglas-Peucker; 0: not)."""
     for other in others:
         if not poly.intersects(other):
             continue
         shared = poly.intersection(other)
-        if shared.area > 1.0 and _depth(shared) > depth_px:
+        if shared.area > 1.0 and (depth_px <= 0 or _depth(shared) > depth_px):
             poly = largest_polygon(make_valid(poly.difference(other)))
             if poly is None:
                 return None
+            if simplify_px:
+                poly = poly.simplify(simplify_px)
     return poly
