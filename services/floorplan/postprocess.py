@@ -162,6 +162,9 @@ def postprocess(
                 chamfer_px=config.chamfer_m / mpp,
                 slant_px=config.slant_m / mpp,
                 slanted=slanted,
+                # Parallel edges closer than merge_px become one: the final clean would merge a shorter jog's two
+                # vertices into one and tilt both edges.
+                merge_px=config.merge_px,
             )
         poly = valid_polygon(kept)
         if poly is None:

@@ -238,12 +238,15 @@ def regularise_rings(
     chamfer_px: float = 0.0,
     slant_px: float = 0.0,
     slanted: Sequence[float] = (),
+    merge_px: float = 2.0,
 ) -> list[np.ndarray]:
-    """Every ring of a room regularised (``wall``, ``chamfer_px``, ``slant_px``, ``slanted``: see
+    """Every ring of a room regularised (``wall``, ``chamfer_px``, ``slant_px``, ``slanted``, ``merge_px``: see
     ``regularise_ring``); the room is kept as it was when the result is not a valid polygon or its area
     changes by more than ``max_area_change`` (relative)."""
     snapped = [
-        regularise_ring(r, theta, tolerance_deg, wall=wall, chamfer_px=chamfer_px, slant_px=slant_px, slanted=slanted)
+        regularise_ring(
+            r, theta, tolerance_deg, merge_px, wall=wall, chamfer_px=chamfer_px, slant_px=slant_px, slanted=slanted
+        )
         for r in rings
     ]
     if any(len(r) < 3 for r in snapped):

@@ -103,3 +103,20 @@ def test_no_slivers_of_vertices_where_a_room_is_cut_at_a_better_rooms_corner() -
     plain = PostprocessConfig(complete=False, regularise_deg=0)
     assert closest_vertices(plain) >= plain.tidy_px
     assert closest_vertices(PostprocessConfig(complete=False, regularise_deg=0, tidy_px=0.0)) < 1.0  # without: slivers
+
+
+def test_a_short_jog_is_merged_while_snapping_so_corners_stay_right_angles() -> None:
+    # s3d-like scene 8: snapping left a 2.2 px jog, whose two vertices the final clean (merge_px = 5) then merged
+    # into one, tilting the edges on either side by 2-5 degrees.
+    frame = PixelTransform(origin_x=0.0, origin_y=20.0, metres_per_pixel=0.05, width=300, height=300)
+    refined = np.array(
+        [[152.9, 110.4], [151.9, 109.5], [152.2, 154.9], [193.5, 154.4], [193.7, 118.5], [189.2, 118.6]]
+        + [[189.6, 110.6], [188.8, 110.0]]
+    )
+    config = PostprocessConfig(complete=False)
+    ((poly, _),) = postprocess([[refined]], [1.0], frame, config, theta=np.radians(89.937))
+    ring = frame.to_pixels(np.asarray(poly.exterior.coords)[:-1])
+    edges = np.roll(ring, -1, axis=0) - ring
+    tilt = np.degrees(np.arctan2(np.abs(edges[:, 1]), np.abs(edges[:, 0])))
+    assert len(ring) == 4
+    assert np.all(np.minimum(tilt, 90 - tilt) < 0.5)  # every edge on the walls' two directions
