@@ -168,8 +168,9 @@ class Progress:
 class LevelResult:
     """One storey's reconstruction: ``level`` (0 at the bottom), ``floor_z``/``ceiling_z`` in metres
     (None for image inputs and clouds without a usable storey), ``plan`` its rooms in metres,
-    ``density`` its map, ``evidence``, ``timings`` (seconds per stage; ``density``: building its map)
-    and ``stats``."""
+    ``density`` its map, ``evidence``, ``timings`` (seconds per stage; ``density``: building its map),
+    ``stats``, and the search's rooms before post-processing: ``selected`` (per room its pixel rings) with their
+    ``room_scores`` (what ``postprocess`` received; ``bench/postprocess.py`` replays it)."""
 
     level: int
     floor_z: float | None
@@ -179,6 +180,8 @@ class LevelResult:
     evidence: Evidence
     timings: dict[str, float] = field(default_factory=dict)
     stats: dict[str, Any] = field(default_factory=dict)
+    selected: list[list[np.ndarray]] = field(default_factory=list)
+    room_scores: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -517,7 +520,7 @@ def _run_level(
     storey = loaded.storey
     floor_z = None if storey is None else round(storey.floor_z, 4)
     ceiling_z = None if storey is None else round(storey.ceiling_z, 4)
-    return LevelResult(index, floor_z, ceiling_z, plan, dmap, evidence, timings, stats)
+    return LevelResult(index, floor_z, ceiling_z, plan, dmap, evidence, timings, stats, selected_rings, room_scores)
 
 
 def _merge_levels(levels: list[LevelResult], options: FloorplanOptions, read_s: float) -> FloorplanResult:
