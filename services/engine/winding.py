@@ -18,6 +18,8 @@ import torch
 
 #: Sub-pixel bits of the vertex coordinates given to OpenCV's line drawing.
 SHIFT = 4
+#: Evaluations up to this many (ring, edge, point) terms keep their forward intermediates for the backward pass.
+SAVE_ELEMENTS = 1 << 21
 
 
 def exact_winding(
@@ -73,16 +75,23 @@ class SoftWindingPoints(torch.autograd.Function):
     @staticmethod
     def forward(ctx, a, b, pu, pv, c):  # type: ignore[override]
         k = 1.0 / c
-        _, det, _, angle, denom = SoftWindingPoints._terms(a, b, pu, pv, k)
+        deltas, det, dot, angle, denom = SoftWindingPoints._terms(a, b, pu, pv, k)
         ctx.k = k
-        ctx.save_for_backward(a, b, pu, pv)
+        ctx.keep = det.numel() <= SAVE_ELEMENTS
+        if ctx.keep:
+            ctx.save_for_backward(a, b, pu, pv, *deltas, det, dot, angle, denom)
+        else:
+            ctx.save_for_backward(a, b, pu, pv)
         return (det * angle).div_(denom).sum(dim=1)
 
     @staticmethod
     def backward(ctx, grad):  # type: ignore[override]
-        a, b, pu, pv = ctx.saved_tensors
         k = ctx.k
-        (ax, ay, bx, by), det, dot, angle, denom = SoftWindingPoints._terms(a, b, pu, pv, k)
+        if ctx.keep:
+            _, _, _, _, ax, ay, bx, by, det, dot, angle, denom = ctx.saved_tensors
+        else:
+            a, b, pu, pv = ctx.saved_tensors
+            (ax, ay, bx, by), det, dot, angle, denom = SoftWindingPoints._terms(a, b, pu, pv, k)
         g = grad[:, None]  # (R, 1, P)
         # df/ddet = k angle / D^2 + |det| dot / (D r2),  df/ddot = -|det| det / (D r2)  (render._SoftWinding)
         q = (det * det).addcmul_(dot, dot).clamp_(min=torch.finfo(det.dtype).tiny).mul_(denom)

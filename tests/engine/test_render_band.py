@@ -8,7 +8,7 @@ import shapely
 import torch
 from shapely.geometry import Polygon
 
-from services.engine import render
+from services.engine import render, winding
 from services.engine.render import rasterize_boxes
 from services.engine.winding import SoftWindingPoints, exact_winding
 
@@ -96,3 +96,12 @@ def test_gradcheck_soft_winding_points_float64() -> None:
     ring = torch.tensor([[3.3, 2.6], [13.7, 3.1], [9.2, 6.4], [12.6, 11.2], [2.8, 10.7]], dtype=torch.float64)
     ring.requires_grad_(True)
     assert torch.autograd.gradcheck(lambda x: rasterize_boxes([[x]], 15, 17, unit=16.0, edge_band=2.0).dense(), (ring,))
+
+
+def test_backward_without_saved_intermediates_gives_the_same_gradient(monkeypatch) -> None:
+    ring = torch.tensor([[10.0, 12.0], [70.0, 9.0], [66.0, 60.0], [14.0, 55.0]], requires_grad=True)
+    weights = torch.linspace(0, 1, W)
+    (kept,) = torch.autograd.grad((mask([ring], edge_band=4.0) * weights).sum(), ring)
+    monkeypatch.setattr(winding, "SAVE_ELEMENTS", 0)  # recompute the terms in the backward pass
+    (recomputed,) = torch.autograd.grad((mask([ring], edge_band=4.0) * weights).sum(), ring)
+    torch.testing.assert_close(recomputed, kept)
