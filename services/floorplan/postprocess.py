@@ -2,10 +2,10 @@
 
 In pixels: drop spikes (vertices whose two edges enclose less than ``spike_deg``: refinement can
 drag a vertex far out along a thin sliver that costs almost no area), merge consecutive vertices
-closer than ``merge_px`` (5 px, as the paper), drop straight vertices (turn under
-``straight_deg``), repair invalid rings (shapely ``make_valid``, ``buffer(0)`` as a fallback,
-keeping the largest part), snap edges to the dominant wall directions and square off unsupported
-slanted edges (``regularise.py``),
+closer than ``merge_px`` (5 px, as the paper), drop straight vertices (turn under ``straight_deg``,
+8 degrees: the angle prior already discourages near-flat corners), repair invalid rings (shapely
+``make_valid``, ``buffer(0)`` as a fallback, keeping the largest part), snap edges to the dominant
+wall directions and square off unsupported slanted edges (``regularise.py``),
 complete rooms through unscanned corners (``complete.py``), drop slivers and tiny holes, and cut
 overlaps between rooms out of the lower-scored room. Then map every vertex through the
 ``PixelTransform`` to metres.
@@ -30,7 +30,7 @@ from services.floorplan.transform import PixelTransform
 @dataclass(frozen=True)
 class PostprocessConfig:
     merge_px: float = 5.0
-    straight_deg: float = 4.0
+    straight_deg: float = 8.0
     spike_deg: float = 12.0
     min_room_m2: float = 0.4
     min_hole_m2: float = 0.25

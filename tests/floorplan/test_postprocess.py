@@ -120,3 +120,14 @@ def test_a_short_jog_is_merged_while_snapping_so_corners_stay_right_angles() -> 
     tilt = np.degrees(np.arctan2(np.abs(edges[:, 1]), np.abs(edges[:, 0])))
     assert len(ring) == 4
     assert np.all(np.minimum(tilt, 90 - tilt) < 0.5)  # every edge on the walls' two directions
+
+
+def test_a_vertex_turning_by_under_8_degrees_is_no_corner() -> None:
+    frame = PixelTransform(origin_x=0.0, origin_y=20.0, metres_per_pixel=0.05, width=300, height=300)
+    bent = np.array([[20.0, 20.0], [120.0, 20.0], [220.0, 30.5], [220.0, 200.0], [20.0, 200.0]])  # 6 degrees at u=120
+    ((poly, _),) = postprocess([[bent]], [1.0], frame, PostprocessConfig(complete=False, regularise_deg=0))
+    assert len(poly.exterior.coords) - 1 == 4
+    sharper = bent.copy()
+    sharper[2, 1] = 45.0  # 14 degrees: a corner
+    ((poly, _),) = postprocess([[sharper]], [1.0], frame, PostprocessConfig(complete=False, regularise_deg=0))
+    assert len(poly.exterior.coords) - 1 == 5
