@@ -29,9 +29,15 @@ from bench.common import RESULTS, run_main  # noqa: E402
 from bench.floorplan import find_scenes  # noqa: E402
 from services.errors import InputError  # noqa: E402
 from services.eval.floorplan import aggregate, evaluate_plan  # noqa: E402
-from services.floorplan.pipeline import FloorplanOptions, LevelResult, run_floorplan, with_method  # noqa: E402
+from services.floorplan.pipeline import (  # noqa: E402
+    FloorplanOptions,
+    LevelResult,
+    clean_selection,
+    run_floorplan,
+    with_method,
+)
 from services.floorplan.plan import FloorPlan, Room  # noqa: E402
-from services.floorplan.postprocess import PostprocessConfig, postprocess  # noqa: E402
+from services.floorplan.postprocess import PostprocessConfig  # noqa: E402
 from services.io.geojson import read_plan  # noqa: E402
 
 
@@ -51,16 +57,9 @@ def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
 
 
 def replay(level: LevelResult, config: PostprocessConfig, regularise_deg: float, level_index: int | None) -> list[Room]:
-    """The rooms ``postprocess`` makes of ``level``'s selection under ``config`` (the pipeline's call)."""
-    theta = level.evidence.direction if regularise_deg > 0 else None
-    cleaned = postprocess(
-        level.selected,
-        level.room_scores,
-        level.density.transform,
-        config,
-        theta,
-        level.evidence.wall,
-        level.evidence.slanted,
+    """The rooms that ``clean_selection`` (the pipeline's post-processing) makes of ``level``'s selection."""
+    cleaned = clean_selection(
+        level.selected, level.room_scores, level.evidence, level.density.transform, regularise_deg, config
     )
     return [Room(poly, score=level.room_scores[i], level=level_index) for poly, i in cleaned]
 

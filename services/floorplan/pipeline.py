@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from shapely.geometry import Polygon
 
 from services.device import default_device
 from services.engine.mcts import SearchConfig, SearchResult, mcts
@@ -505,9 +506,7 @@ def _run_level(
     metric = ClassicalMetric(evidence)
     selected_rings = [rings for rings, _ in selected]
     room_scores = metric.room_scores(selected_rings)
-    post = PostprocessConfig(regularise_deg=options.regularise_deg)
-    theta = evidence.direction if options.regularise_deg > 0 else None
-    cleaned = postprocess(selected_rings, room_scores, transform, post, theta, evidence.wall, evidence.slanted)
+    cleaned = clean_selection(selected_rings, room_scores, evidence, transform, options.regularise_deg)
     level = index if multi else None
     plan_rooms = [
         Room(poly, score=round(room_scores[i], 4), level=level, properties={"segment": int(selected[i][1])})
@@ -521,6 +520,21 @@ def _run_level(
     floor_z = None if storey is None else round(storey.floor_z, 4)
     ceiling_z = None if storey is None else round(storey.ceiling_z, 4)
     return LevelResult(index, floor_z, ceiling_z, plan, dmap, evidence, timings, stats, selected_rings, room_scores)
+
+
+def clean_selection(
+    rings: list[list[np.ndarray]],
+    scores: list[float],
+    evidence: Evidence,
+    transform: PixelTransform,
+    regularise_deg: float,
+    config: PostprocessConfig | None = None,
+) -> list[tuple[Polygon, int]]:
+    """The search's rooms (pixel rings, room scores) post-processed as the pipeline does: (polygon in metres,
+    room index) per kept room; ``config`` defaults to the pipeline's (``regularise_deg`` snapping)."""
+    config = config or PostprocessConfig(regularise_deg=regularise_deg)
+    theta = evidence.direction if regularise_deg > 0 else None
+    return postprocess(rings, scores, transform, config, theta, evidence.wall, evidence.slanted)
 
 
 def _merge_levels(levels: list[LevelResult], options: FloorplanOptions, read_s: float) -> FloorplanResult:
