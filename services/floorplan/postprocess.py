@@ -7,7 +7,8 @@ closer than ``merge_px`` (5 px, as the paper), drop straight vertices (turn unde
 ``make_valid``, ``buffer(0)`` as a fallback, keeping the largest part), snap edges to the dominant
 wall directions and square off unsupported slanted edges (``regularise.py``),
 complete rooms through unscanned corners (``complete.py``), drop slivers and tiny holes, and cut
-overlaps between rooms out of the lower-scored room. Then map every vertex through the
+overlaps between rooms out of the lower-scored room. Rooms scoring under ``min_score`` (their own fit, with
+walls along little of the outline) are dropped first. Then map every vertex through the
 ``PixelTransform`` to metres.
 """
 
@@ -41,6 +42,9 @@ class PostprocessConfig:
     overlap_px: float = 1.0  # overlaps left this deep by the final vertex merge are cut again (shallower stay)
     tidy_px: float = 1.5  # vertices that cut leaves closer than this merge (its slivers at a neighbour's corner)
     complete: bool = True
+    # Rooms whose own fit (ClassicalMetric.room_scores: interior share and wall support of the outline) is under
+    # this are dropped: rooms carved out of open floor with walls along almost none of their outline.
+    min_score: float = 0.52
 
 
 def merge_close_vertices(ring: np.ndarray, merge_px: float) -> np.ndarray:
@@ -150,6 +154,8 @@ def postprocess(
     min_hole = config.min_hole_m2 / mpp**2
     cleaned: list[tuple[int, Polygon]] = []
     for i, rings in enumerate(rooms):
+        if scores[i] < config.min_score:
+            continue
         kept = clean_rings(rings, config)
         if not kept:
             continue
