@@ -37,6 +37,7 @@ class EvidenceConfig:
     structural_wall_m: float = 2.0
     max_opening_m: float = 2.5  # bridge wall openings up to this width (virtual walls); 0: off
     virtual_wall: float = 0.5
+    corridor_slack_m: float = 0.1  # bridges across corridors go (drop_corridor_crossings); 0: off
     min_wall_run_m: float = 0.6
     corner_m: float = 0.1  # a wall run ending this close to a crossing wall is a corner, not an opening
     jamb_m: float = 0.5  # ... unless the other side is a stub sticking out of a wall by up to this; 0: off
@@ -427,6 +428,8 @@ def bridge_openings(
     hollow_px: float = 0.0,
     spur_px: float = 0.0,
     slanted: Sequence[float] = (),
+    free: np.ndarray | None = None,
+    corridor_slack_px: float = 0.0,
 ) -> np.ndarray:
     """Virtual walls: gaps of up to ``max_gap_px`` in a wall line (a wall run of at least ``min_run_px``
     on one side, a wall on the other), along the two dominant wall directions (and ``slanted`` ones);
@@ -437,7 +440,8 @@ def bridge_openings(
     (walls scanned as two faces up to ``hollow_px`` apart count as one).
     Two parallel walls (a corridor) are never bridged: neither runs across the gap between them.
     ``theta``: the dominant direction (default: ``dominant_angle(wall)``); ``slanted``: further wall
-    directions modulo 90 degrees (radians, ``slanted_angles``), bridged the same way."""
+    directions modulo 90 degrees (radians, ``slanted_angles``), bridged the same way. With ``free`` (H, W) bool
+    and ``corridor_slack_px`` > 0, bridges across corridors are dropped (``drop_corridor_crossings``)."""
     if not wall.any():
         return np.zeros_like(wall, dtype=bool)
     theta = dominant_angle(wall) if theta is None else theta
@@ -451,9 +455,77 @@ def bridge_openings(
         turned = cv2.warpAffine(wall.astype(np.uint8), forward, (size, size), flags=cv2.INTER_NEAREST) > 0
         rows = _row_bridges(turned, max_gap_px, min_run_px, corner_px, jamb_px, jamb_min_px, hollow_px, spur_px)
         rows = rows.astype(np.uint8)
-        back = cv2.warpAffine(rows, forward, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderValue=0)
-        bridged |= back > 0
+        flags = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
+        back = cv2.warpAffine(rows, forward, (w, h), flags=flags, borderValue=0) > 0
+        if free is not None and corridor_slack_px > 0:
+            back = drop_corridor_crossings(back & ~wall, free, corridor_slack_px)
+        bridged |= back
     return bridged & ~wall
+
+
+def _free_extent(
+    free: np.ndarray, point: np.ndarray, direction: np.ndarray, limit: float
+) -> tuple[float, float] | None:
+    """How far (pixels) the free space (``free``, (H, W) bool) runs from ``point`` along ``-direction`` and
+    ``direction`` (unit, (x, y)), in half-pixel steps: (-back, forward); None if ``point`` is not free or a run
+    passes ``limit``."""
+    h, w = free.shape
+    steps = np.arange(0.0, limit, 0.5)
+    reach = []
+    for sign in (-1.0, 1.0):
+        x, y = np.rint(point[:, None] + sign * direction[:, None] * steps).astype(int)
+        inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+        ok = inside.copy()
+        ok[inside] = free[y[inside], x[inside]]
+        if ok.all():
+            return None
+        first = int(np.argmin(ok))
+        if first == 0:
+            return None
+        reach.append(sign * steps[first])
+    return reach[0], reach[1]
+
+
+CORRIDOR_OFFSETS = (0.5, 0.75, 1.0, 1.5, 2.0)  # where the free space beside a bridge is measured, in bridge lengths
+
+
+def _continuing_offsets(free: np.ndarray, xy: np.ndarray, side: float, slack_px: float) -> int:
+    """At how many ``CORRIDOR_OFFSETS`` on ``side`` (+1 or -1 along its normal) of the bridge of pixels ``xy``
+    (N, 2) the free space runs along the bridge from its start to its end (within ``slack_px`` at each end)."""
+    centre = xy.mean(axis=0)
+    _, _, axes = np.linalg.svd(xy - centre, full_matrices=False)
+    along, normal = axes[0], axes[1]
+    span = (xy - centre) @ along
+    lo, hi = float(span.min()) - 0.5, float(span.max()) + 0.5
+    length = hi - lo
+    slack = slack_px
+    hits = 0
+    for offset in CORRIDOR_OFFSETS:
+        reach = _free_extent(free, centre + side * offset * length * normal, along, length + 2 * slack)
+        hits += reach is not None and abs(reach[0] - lo) <= slack and abs(reach[1] - hi) <= slack
+    return hits
+
+
+def drop_corridor_crossings(
+    bridges: np.ndarray, free: np.ndarray, slack_px: float = 2.0, min_offsets: int = 3
+) -> np.ndarray:
+    """``bridges`` (H, W) bool, the bridges along one wall direction, without those that cut across a corridor:
+    on both sides of a bridge, at ``min_offsets`` or more of the ``CORRIDOR_OFFSETS`` (in bridge lengths L), the
+    free space (``free``, (H, W) bool) runs along it from where it starts to where it ends (within ``slack_px``),
+    i.e. walls go on straight through both of its ends (door gaps in them miss a few offsets); jambs beside an
+    opening stick out further than ``slack_px``.
+    A door joins a room or a corridor to a wider space; a wall's line extended across a corridor (where doors
+    open right beside the wall's end) is no door."""
+    labels, count = ndimage.label(bridges, structure=np.ones((3, 3)))
+    out = bridges.copy()
+    for k, box in enumerate(ndimage.find_objects(labels), start=1):
+        vs, us = np.nonzero(labels[box] == k)
+        xy = np.column_stack([us + box[1].start, vs + box[0].start]).astype(np.float64)
+        if len(xy) < 3:
+            continue
+        if min(_continuing_offsets(free, xy, side, slack_px) for side in (1.0, -1.0)) >= min_offsets:
+            out[labels == k] = False
+    return out
 
 
 def wall_threshold(density: np.ndarray) -> float:
@@ -631,6 +703,8 @@ def compute_evidence(
             config.hollow_wall_m / mpp,
             config.spur_m / mpp,
             slanted_angles(structural, direction, config.slanted_share) if config.slanted_share > 0 else (),
+            free,
+            config.corridor_slack_m / mpp,
         )
         if config.max_opening_m > 0
         else None

@@ -57,6 +57,48 @@ def test_openings_are_bridged_but_corridors_and_junctions_are_not(angle: float) 
     assert bridged.sum() < 0.02 * bridged.size
 
 
+def _corridor_with_double_doors() -> tuple[np.ndarray, np.ndarray]:
+    """Rooms above a 40 px corridor (y 100-140), a row below it; each wall between two upper rooms (x 140, 260)
+    ends in the corridor's wall between two doors, one into each room (as on the real map lab_a): its end is
+    free, and its line goes on across the corridor to the far wall. Returns (wall, free)."""
+    img = np.zeros((200, 400), np.uint8)
+    cv2.rectangle(img, (20, 20), (380, 180), 1, 3)
+    lines = [((140, 20), (140, 100)), ((260, 20), (260, 100)), ((20, 140), (380, 140))]
+    lines += [((20, 100), (118, 100)), ((162, 100), (238, 100)), ((282, 100), (380, 100))]
+    for start, end in lines:
+        cv2.line(img, start, end, 1, 3)
+    wall = img > 0
+    free = np.zeros_like(wall)
+    free[22:179, 22:379] = True
+    return wall, free & ~wall
+
+
+def test_a_wall_line_across_a_corridor_is_no_door_but_the_doors_beside_it_are() -> None:
+    wall, free = _corridor_with_double_doors()
+    crossing = {x: slice(x - 1, x + 2) for x in (140, 260)}
+    doors = [slice(121, 137), slice(143, 160), slice(241, 257), slice(263, 280)]
+    plain = bridge_openings(wall, max_gap_px=50, min_run_px=20, theta=0.0)
+    assert all(plain[103:138, cols].any() for cols in crossing.values())  # the geometry alone bridges them
+    bridged = bridge_openings(wall, max_gap_px=50, min_run_px=20, theta=0.0, free=free, corridor_slack_px=2.0)
+    assert not any(bridged[103:138, cols].any() for cols in crossing.values())
+    assert all(bridged[99:102, cols].any() for cols in doors)
+    assert not bridged[103:138].any()  # the corridor itself is one free space
+
+
+def test_an_opening_between_jambs_in_a_narrow_strip_stays_a_door() -> None:
+    """Two rooms as wide as the opening between them but for its 3 px jambs (s3d-plans scene 1): the walls do
+    not go on straight through the opening's ends, so it is a door, not a corridor."""
+    wall = np.zeros((200, 240), bool)
+    wall[18:22, 18:222] = wall[178:182, 18:222] = wall[18:182, 18:22] = wall[18:182, 218:222] = True
+    wall[18:182, 98:102] = wall[18:182, 130:134] = True  # a strip 28 px wide
+    wall[98:102, 102:105] = wall[98:102, 127:130] = True  # the wall across it, opened but for its two jambs
+    free = np.zeros_like(wall)
+    free[22:178, 22:218] = True
+    options = {"max_gap_px": 50, "min_run_px": 20, "theta": 0.0, "jamb_px": 10, "jamb_min_px": 2}
+    bridged = bridge_openings(wall, **options, free=free & ~wall, corridor_slack_px=2.0)
+    assert bridged[98:102, 105:127].any(axis=0).mean() > 0.9
+
+
 @pytest.mark.parametrize("stub_px", [16, 17])
 def test_open_front_of_a_cubicle_is_bridged(stub_px: int) -> None:
     """A cubicle "]" open at the top: the stub of its right wall ends free, and the left wall stops
