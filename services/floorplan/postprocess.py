@@ -7,9 +7,9 @@ closer than ``merge_px`` (5 px, as the paper), drop straight vertices (turn unde
 ``make_valid``, ``buffer(0)`` as a fallback, keeping the largest part), snap edges to the dominant
 wall directions and square off unsupported slanted edges (``regularise.py``),
 complete rooms through unscanned corners (``complete.py``), drop slivers and tiny holes, and cut
-overlaps between rooms out of the lower-scored room. Rooms scoring under ``min_score`` (their own fit, with
-walls along little of the outline) are dropped first. Then map every vertex through the
-``PixelTransform`` to metres.
+overlaps between rooms out of the lower-scored room. Rooms under ``min_score_under_m2`` scoring under
+``min_score`` (their own fit, with walls along little of the outline) are dropped first. Then map every
+vertex through the ``PixelTransform`` to metres.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from shapely.geometry import MultiPolygon, Polygon
 from shapely.validation import make_valid
 
 from services.floorplan.complete import complete_rooms
+from services.floorplan.proposals import signed_area_uv
 from services.floorplan.regularise import regularise_rings
 from services.floorplan.transform import PixelTransform
 
@@ -45,6 +46,7 @@ class PostprocessConfig:
     # Rooms whose own fit (ClassicalMetric.room_scores: interior share and wall support of the outline) is under
     # this are dropped: rooms carved out of open floor with walls along almost none of their outline.
     min_score: float = 0.52
+    min_score_under_m2: float = 10.0  # ... if smaller than this: a large floor area is a room even with walls unseen
 
 
 def merge_close_vertices(ring: np.ndarray, merge_px: float) -> np.ndarray:
@@ -154,7 +156,7 @@ def postprocess(
     min_hole = config.min_hole_m2 / mpp**2
     cleaned: list[tuple[int, Polygon]] = []
     for i, rings in enumerate(rooms):
-        if scores[i] < config.min_score:
+        if scores[i] < config.min_score and abs(signed_area_uv(rings[0])) * mpp**2 < config.min_score_under_m2:
             continue
         kept = clean_rings(rings, config)
         if not kept:

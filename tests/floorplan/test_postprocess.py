@@ -52,15 +52,17 @@ def test_lower_scored_room_gives_up_the_shared_area() -> None:
     assert abs(out[0].area - (80 * 100) * 0.05**2) < 1e-6
 
 
-def test_a_room_the_scan_barely_supports_is_dropped() -> None:
-    """A room scoring under ``min_score`` (nonmanhattan scene 9: a 1.3 m2 sliver scored 0.50, walls along little
-    of its outline) is no room; ``min_score=0`` keeps every room."""
+def test_a_small_room_the_scan_barely_supports_is_dropped() -> None:
+    """A room under ``min_score_under_m2`` scoring under ``min_score`` (nonmanhattan scene 9: a 1.3 m2 sliver
+    scored 0.50, walls along little of its outline) is no room; a large one is floor all the same, and
+    ``min_score=0`` keeps every room."""
     frame = PixelTransform(origin_x=0.0, origin_y=10.0, metres_per_pixel=0.05, width=300, height=300)
-    rooms = [[_box(20, 20, 120, 120)], [_box(140, 20, 220, 120)]]
-    kept = postprocess(rooms, [0.7, 0.5], frame, PostprocessConfig(complete=False, regularise_deg=0))
-    assert [index for _, index in kept] == [0]
+    rooms = [[_box(20, 20, 120, 120)], [_box(140, 20, 180, 60)], [_box(140, 140, 280, 280)]]  # 25, 4, 49 m2
+    config = PostprocessConfig(complete=False, regularise_deg=0)
+    kept = postprocess(rooms, [0.7, 0.5, 0.5], frame, config)
+    assert [index for _, index in kept] == [0, 2]
     config = PostprocessConfig(complete=False, regularise_deg=0, min_score=0.0)
-    assert sorted(index for _, index in postprocess(rooms, [0.7, 0.5], frame, config)) == [0, 1]
+    assert sorted(index for _, index in postprocess(rooms, [0.7, 0.5, 0.5], frame, config)) == [0, 1, 2]
 
 
 def test_a_shallow_overlap_stays_cut_after_the_vertices_are_merged() -> None:
