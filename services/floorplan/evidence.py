@@ -37,7 +37,7 @@ class EvidenceConfig:
     structural_wall_m: float = 2.0
     max_opening_m: float = 2.5  # bridge wall openings up to this width (virtual walls); 0: off
     virtual_wall: float = 0.5
-    corridor_slack_m: float = 0.1  # bridges across corridors go (drop_corridor_crossings); 0: off
+    corridor_slack_m: float = 0.075  # bridges across corridors go (drop_corridor_crossings; < jamb_min_m); 0: off
     min_wall_run_m: float = 0.6
     corner_m: float = 0.1  # a wall run ending this close to a crossing wall is a corner, not an opening
     jamb_m: float = 0.5  # ... unless the other side is a stub sticking out of a wall by up to this; 0: off
@@ -458,7 +458,8 @@ def bridge_openings(
         flags = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
         back = cv2.warpAffine(rows, forward, (w, h), flags=flags, borderValue=0) > 0
         if free is not None and corridor_slack_px > 0:
-            back = drop_corridor_crossings(back & ~wall, free, corridor_slack_px)
+            direction = np.array([np.cos(angle), np.sin(angle)])  # the rows' direction in (x, y) image pixels
+            back = drop_corridor_crossings(back & ~wall, free, direction, corridor_slack_px)
         bridged |= back
     return bridged & ~wall
 
@@ -489,42 +490,46 @@ def _free_extent(
 CORRIDOR_OFFSETS = (0.5, 0.75, 1.0, 1.5, 2.0)  # where the free space beside a bridge is measured, in bridge lengths
 
 
-def _continuing_offsets(free: np.ndarray, xy: np.ndarray, side: float, slack_px: float) -> int:
-    """At how many ``CORRIDOR_OFFSETS`` on ``side`` (+1 or -1 along its normal) of the bridge of pixels ``xy``
-    (N, 2) the free space runs along the bridge from its start to its end (within ``slack_px`` at each end)."""
+def _continuing_offsets(free: np.ndarray, xy: np.ndarray, along: np.ndarray, side: float, slack_px: float) -> int:
+    """At how many ``CORRIDOR_OFFSETS`` on ``side`` (+1 or -1 along the normal of ``along``) of the bridge of
+    pixels ``xy`` (N, 2) the free space runs along the bridge from where the opening starts to where it ends
+    (within ``slack_px``; both measured by ``_free_extent``, so their rounding cancels)."""
     centre = xy.mean(axis=0)
-    _, _, axes = np.linalg.svd(xy - centre, full_matrices=False)
-    along, normal = axes[0], axes[1]
+    normal = np.array([-along[1], along[0]])
     span = (xy - centre) @ along
-    lo, hi = float(span.min()) - 0.5, float(span.max()) + 0.5
-    length = hi - lo
-    slack = slack_px
+    length = float(np.ptp(span)) + 1.0
+    limit = length / 2 + 2 * slack_px + 2.0
+    opening = _free_extent(free, centre, along, limit)
+    if opening is None:
+        return 0
     hits = 0
     for offset in CORRIDOR_OFFSETS:
-        reach = _free_extent(free, centre + side * offset * length * normal, along, length + 2 * slack)
-        hits += reach is not None and abs(reach[0] - lo) <= slack and abs(reach[1] - hi) <= slack
+        reach = _free_extent(free, centre + side * offset * length * normal, along, limit)
+        hits += reach is not None and abs(reach[0] - opening[0]) <= slack_px and abs(reach[1] - opening[1]) <= slack_px
     return hits
 
 
 def drop_corridor_crossings(
-    bridges: np.ndarray, free: np.ndarray, slack_px: float = 2.0, min_offsets: int = 3
+    bridges: np.ndarray, free: np.ndarray, direction: np.ndarray, slack_px: float = 1.5, min_offsets: int = 3
 ) -> np.ndarray:
-    """``bridges`` (H, W) bool, the bridges along one wall direction, without those that cut across a corridor:
-    on both sides of a bridge, at ``min_offsets`` or more of the ``CORRIDOR_OFFSETS`` (in bridge lengths L), the
-    free space (``free``, (H, W) bool) runs along it from where it starts to where it ends (within ``slack_px``),
-    i.e. walls go on straight through both of its ends (door gaps in them miss a few offsets); jambs beside an
-    opening stick out further than ``slack_px``.
+    """``bridges`` (H, W) bool, the bridges along one wall ``direction`` (unit, (x, y)), without those that cut
+    across a corridor: on both sides of a bridge, at ``min_offsets`` or more of the ``CORRIDOR_OFFSETS`` (in
+    bridge lengths), the free space (``free``, (H, W) bool; the opening itself is free) runs along it from where
+    the opening starts to where it ends (within ``slack_px``), i.e. walls go on straight through both of its
+    ends (door gaps in them miss a few offsets); jambs beside an opening stick out further than ``slack_px``.
     A door joins a room or a corridor to a wider space; a wall's line extended across a corridor (where doors
     open right beside the wall's end) is no door."""
     labels, count = ndimage.label(bridges, structure=np.ones((3, 3)))
     out = bridges.copy()
+    along = np.asarray(direction, dtype=np.float64)
     for k, box in enumerate(ndimage.find_objects(labels), start=1):
-        vs, us = np.nonzero(labels[box] == k)
-        xy = np.column_stack([us + box[1].start, vs + box[0].start]).astype(np.float64)
-        if len(xy) < 3:
+        piece = labels[box] == k
+        vs, us = np.nonzero(piece)
+        if len(vs) < 3:
             continue
-        if min(_continuing_offsets(free, xy, side, slack_px) for side in (1.0, -1.0)) >= min_offsets:
-            out[labels == k] = False
+        xy = np.column_stack([us + box[1].start, vs + box[0].start]).astype(np.float64)
+        if min(_continuing_offsets(free, xy, along, side, slack_px) for side in (1.0, -1.0)) >= min_offsets:
+            out[box][piece] = False
     return out
 
 

@@ -57,6 +57,26 @@ def test_openings_are_bridged_but_corridors_and_junctions_are_not(angle: float) 
     assert bridged.sum() < 0.02 * bridged.size
 
 
+def _turned(image: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """``image`` (H, W) bool rotated by ``angle`` degrees about its centre on a canvas 1.5 times as large
+    (nearest neighbour), and the 2 x 3 matrix taking its (x, y) pixels there."""
+    h, w = image.shape
+    size = int(1.5 * max(h, w))
+    matrix = cv2.getRotationMatrix2D((w / 2, h / 2), angle, 1.0)
+    matrix[:, 2] += (size - w) / 2, (size - h) / 2
+    turned = cv2.warpAffine(image.astype(np.uint8), matrix, (size, size), flags=cv2.INTER_NEAREST) > 0
+    return turned, matrix
+
+
+def _hits(bridged: np.ndarray, matrix: np.ndarray, points: list[tuple[float, float]]) -> list[bool]:
+    """Whether ``bridged`` holds a pixel within 2 px of each point (x, y) of the unturned layout."""
+    out = []
+    for x, y in points:
+        u, v = np.rint(matrix @ np.array([x, y, 1.0])).astype(int)
+        out.append(bool(bridged[v - 2 : v + 3, u - 2 : u + 3].any()))
+    return out
+
+
 def _corridor_with_double_doors() -> tuple[np.ndarray, np.ndarray]:
     """Rooms above a 40 px corridor (y 100-140), a row below it; each wall between two upper rooms (x 140, 260)
     ends in the corridor's wall between two doors, one into each room (as on the real map lab_a): its end is
@@ -73,30 +93,37 @@ def _corridor_with_double_doors() -> tuple[np.ndarray, np.ndarray]:
     return wall, free & ~wall
 
 
-def test_a_wall_line_across_a_corridor_is_no_door_but_the_doors_beside_it_are() -> None:
-    wall, free = _corridor_with_double_doors()
-    crossing = {x: slice(x - 1, x + 2) for x in (140, 260)}
-    doors = [slice(121, 137), slice(143, 160), slice(241, 257), slice(263, 280)]
-    plain = bridge_openings(wall, max_gap_px=50, min_run_px=20, theta=0.0)
-    assert all(plain[103:138, cols].any() for cols in crossing.values())  # the geometry alone bridges them
-    bridged = bridge_openings(wall, max_gap_px=50, min_run_px=20, theta=0.0, free=free, corridor_slack_px=2.0)
-    assert not any(bridged[103:138, cols].any() for cols in crossing.values())
-    assert all(bridged[99:102, cols].any() for cols in doors)
-    assert not bridged[103:138].any()  # the corridor itself is one free space
+@pytest.mark.parametrize("angle", [0.0, 30.0, 45.0])
+def test_a_wall_line_across_a_corridor_is_no_door_but_the_doors_beside_it_are(angle: float) -> None:
+    layout, open_floor = _corridor_with_double_doors()
+    wall, matrix = _turned(layout, angle)
+    free = _turned(open_floor, angle)[0] & ~wall
+    options = {"max_gap_px": 50, "min_run_px": 20, "theta": np.radians(-angle)}
+    crossings = [(x, y) for x in (140, 260) for y in (110, 120, 130)]
+    doors = [(129, 100), (151, 100), (249, 100), (271, 100)]
+    plain = bridge_openings(wall, **options)
+    assert sum(_hits(plain, matrix, crossings)) >= 4  # the geometry alone bridges them
+    bridged = bridge_openings(wall, **options, free=free, corridor_slack_px=1.5)
+    assert not any(_hits(bridged, matrix, crossings))
+    assert all(_hits(bridged, matrix, doors))
 
 
-def test_an_opening_between_jambs_in_a_narrow_strip_stays_a_door() -> None:
+@pytest.mark.parametrize("angle", [0.0, 30.0, 45.0])
+def test_an_opening_between_jambs_in_a_narrow_strip_stays_a_door(angle: float) -> None:
     """Two rooms as wide as the opening between them but for its 3 px jambs (s3d-plans scene 1): the walls do
     not go on straight through the opening's ends, so it is a door, not a corridor."""
-    wall = np.zeros((200, 240), bool)
-    wall[18:22, 18:222] = wall[178:182, 18:222] = wall[18:182, 18:22] = wall[18:182, 218:222] = True
-    wall[18:182, 98:102] = wall[18:182, 130:134] = True  # a strip 28 px wide
-    wall[98:102, 102:105] = wall[98:102, 127:130] = True  # the wall across it, opened but for its two jambs
-    free = np.zeros_like(wall)
-    free[22:178, 22:218] = True
-    options = {"max_gap_px": 50, "min_run_px": 20, "theta": 0.0, "jamb_px": 10, "jamb_min_px": 2}
-    bridged = bridge_openings(wall, **options, free=free & ~wall, corridor_slack_px=2.0)
-    assert bridged[98:102, 105:127].any(axis=0).mean() > 0.9
+    layout = np.zeros((200, 240), bool)
+    layout[18:22, 18:222] = layout[178:182, 18:222] = layout[18:182, 18:22] = layout[18:182, 218:222] = True
+    layout[18:182, 98:102] = layout[18:182, 130:134] = True  # a strip 28 px wide
+    layout[98:102, 102:105] = layout[98:102, 127:130] = True  # the wall across it, opened but for its two jambs
+    open_floor = np.zeros_like(layout)
+    open_floor[22:178, 22:218] = True
+    wall, matrix = _turned(layout, angle)
+    free = _turned(open_floor, angle)[0] & ~wall
+    options = {"max_gap_px": 50, "min_run_px": 20, "theta": np.radians(-angle), "jamb_px": 10, "jamb_min_px": 2}
+    opening = [(x, 100) for x in (108, 116, 124)]
+    assert all(_hits(bridge_openings(wall, **options), matrix, opening))
+    assert all(_hits(bridge_openings(wall, **options, free=free, corridor_slack_px=1.5), matrix, opening))
 
 
 @pytest.mark.parametrize("stub_px", [16, 17])
