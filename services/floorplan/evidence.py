@@ -490,23 +490,24 @@ def _free_extent(
 CORRIDOR_OFFSETS = (0.5, 0.75, 1.0, 1.5, 2.0)  # where the free space beside a bridge is measured, in bridge lengths
 
 
-def _continuing_offsets(free: np.ndarray, xy: np.ndarray, along: np.ndarray, side: float, slack_px: float) -> int:
-    """At how many ``CORRIDOR_OFFSETS`` on ``side`` (+1 or -1 along the normal of ``along``) of the bridge of
-    pixels ``xy`` (N, 2) the free space runs along the bridge from where the opening starts to where it ends
+def _continuing_offsets(free: np.ndarray, xy: np.ndarray, along: np.ndarray, slack_px: float) -> tuple[int, int]:
+    """On each side (+1, -1 along the normal of ``along``) of the bridge of pixels ``xy`` (N, 2): at how many
+    ``CORRIDOR_OFFSETS`` the free space runs along the bridge from where the opening starts to where it ends
     (within ``slack_px``; both measured by ``_free_extent``, so their rounding cancels)."""
     centre = xy.mean(axis=0)
     normal = np.array([-along[1], along[0]])
-    span = (xy - centre) @ along
-    length = float(np.ptp(span)) + 1.0
+    length = float(np.ptp((xy - centre) @ along)) + 1.0
     limit = length / 2 + 2 * slack_px + 2.0
     opening = _free_extent(free, centre, along, limit)
     if opening is None:
-        return 0
-    hits = 0
-    for offset in CORRIDOR_OFFSETS:
-        reach = _free_extent(free, centre + side * offset * length * normal, along, limit)
-        hits += reach is not None and abs(reach[0] - opening[0]) <= slack_px and abs(reach[1] - opening[1]) <= slack_px
-    return hits
+        return 0, 0
+    hits = [0, 0]
+    for k, side in enumerate((1.0, -1.0)):
+        for offset in CORRIDOR_OFFSETS:
+            reach = _free_extent(free, centre + side * offset * length * normal, along, limit)
+            if reach is not None and max(abs(reach[0] - opening[0]), abs(reach[1] - opening[1])) <= slack_px:
+                hits[k] += 1
+    return hits[0], hits[1]
 
 
 def drop_corridor_crossings(
@@ -519,7 +520,7 @@ def drop_corridor_crossings(
     ends (door gaps in them miss a few offsets); jambs beside an opening stick out further than ``slack_px``.
     A door joins a room or a corridor to a wider space; a wall's line extended across a corridor (where doors
     open right beside the wall's end) is no door."""
-    labels, count = ndimage.label(bridges, structure=np.ones((3, 3)))
+    labels, _ = ndimage.label(bridges, structure=np.ones((3, 3)))
     out = bridges.copy()
     along = np.asarray(direction, dtype=np.float64)
     for k, box in enumerate(ndimage.find_objects(labels), start=1):
@@ -528,7 +529,7 @@ def drop_corridor_crossings(
         if len(vs) < 3:
             continue
         xy = np.column_stack([us + box[1].start, vs + box[0].start]).astype(np.float64)
-        if min(_continuing_offsets(free, xy, along, side, slack_px) for side in (1.0, -1.0)) >= min_offsets:
+        if min(_continuing_offsets(free, xy, along, slack_px)) >= min_offsets:
             out[box][piece] = False
     return out
 
