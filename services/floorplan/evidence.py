@@ -75,7 +75,10 @@ class Evidence:
     person draws where there is no wall;
     ``direction``: the long walls' dominant direction modulo 90 degrees (radians, ``dominant_angle``);
     ``slanted``: further directions of long walls modulo 90 degrees (radians, ``slanted_angles``), each holding
-    ``outline_slanted_share`` of them at least: post-processing keeps room edges along them slanted.
+    ``outline_slanted_share`` of them at least: post-processing keeps room edges along them slanted;
+    ``seen``: pixels holding points of the floor or the ceiling (point clouds; None: not known, e.g. maps);
+    ``faces``: whether wall pixels hold the walls' scanned faces (point clouds, density maps), not the whole
+    wall as an occupancy map draws it.
     """
 
     density: np.ndarray
@@ -88,6 +91,8 @@ class Evidence:
     virtual: np.ndarray | None = None
     direction: float = 0.0
     slanted: tuple[float, ...] = ()
+    seen: np.ndarray | None = None
+    faces: bool = True
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -739,4 +744,6 @@ def compute_evidence(
         virtual=virtual,
         direction=direction,
         slanted=tuple(slanted_angles(structural, direction, config.outline_slanted_share)),
+        seen=None if slab_seen is None else np.asarray(slab_seen, dtype=bool),
+        faces=known_free is None,
     )

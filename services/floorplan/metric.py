@@ -9,7 +9,8 @@ ClassicalMetric (documented stand-in, not the paper's network). From the evidenc
 scores a plan by two IoU-like terms in [0, 1]:
 
 - region agreement: the soft IoU between the rooms' occupancy clamp(F, 0, 1) and the interior
-  evidence E (free floor, small clutter holes filled). Covering walls or unscanned space, or
+  evidence E (free floor, small clutter holes filled, and in a scan the first wall pixel off it: the wall
+  points lie on the wall's face, and a room runs up to that face). Covering walls or unscanned space, or
   missing free floor, lowers it; a covered wall pixel counts ``1 + gamma`` times in the union, so a
   room drawn across the wall between two rooms pays for it. Its gradient pushes each edge outward
   over free floor and stops it at walls (a region-based active contour);
@@ -81,6 +82,15 @@ def one_lobe(mask: np.ndarray, kernel_px: int) -> bool:
     return not bool((filled > mask).any())
 
 
+def room_side(interior: np.ndarray, wall: np.ndarray, face_px: int) -> np.ndarray:
+    """``interior`` (H, W) bool grown by ``face_px`` pixels into ``wall`` (H, W) bool: the wall pixels next to
+    the floor hold the wall's face, where a room's outline lies (Structured3D's convention); 0: ``interior``."""
+    if face_px <= 0:
+        return interior.copy()
+    kernel = np.ones((2 * face_px + 1, 2 * face_px + 1), np.uint8)
+    return interior | (wall & (cv2.dilate(interior.astype(np.uint8), kernel) > 0))
+
+
 @dataclass
 class ClassicalMetric:
     """The classical stand-in for the metric network (module docstring); ``beta`` weighs the boundary term."""
@@ -94,17 +104,19 @@ class ClassicalMetric:
     virtual_inner_m: float = 0.3
     neck_m: float = 1.3
     lobe_m2: float = 0.5
+    face_px: int = 1  # wall pixels off the free floor that hold the wall's face (room side; ``Evidence.faces``)
     device: torch.device | str = "cpu"
 
     def __post_init__(self) -> None:
         ev = self.evidence
-        self._interior = torch.as_tensor(ev.interior, dtype=torch.float32, device=self.device)
+        self._room_side = room_side(ev.interior, ev.wall, self.face_px if ev.faces else 0)
+        self._interior = torch.as_tensor(self._room_side, dtype=torch.float32, device=self.device)
         self._wall = torch.as_tensor(ev.wall_soft, dtype=torch.float32, device=self.device)
         real = ev.wall & ~ev.interior
         virtual = ev.virtual if ev.virtual is not None else np.zeros_like(real)
         self._real_np = real.astype(np.uint8)
         self._virtual_np = (virtual & ~real).astype(np.uint8)
-        blocked = self._real_np | self._virtual_np
+        blocked = (ev.wall & ~self._room_side).astype(np.uint8) | self._virtual_np
         self._blocked = torch.as_tensor(blocked, dtype=torch.float32, device=self.device)
 
     def crops(self, window: Window) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -183,7 +195,7 @@ class ClassicalMetric:
     def room_scores(self, rooms: list[list[np.ndarray]]) -> list[float]:
         """Each room's own fit in [0, 1]: (1 - beta) * share of its area on interior evidence + beta * its
         outline's mean wall evidence; ``rooms``: per room its pixel rings (exterior first)."""
-        interior = self.evidence.interior
+        interior = self._room_side
         wall = self.evidence.wall_soft
         h, w = interior.shape
         out = []
@@ -203,6 +215,30 @@ class ClassicalMetric:
             bound = float((edges * wall[crop]).sum() / max(edges.sum(), 1e-6))
             out.append((1.0 - self.beta) * precision + self.beta * bound)
         return out
+
+
+def seen_ratios(rooms: list[list[np.ndarray]], seen: np.ndarray | None) -> list[float]:
+    """Per room, the share of its pixels (one pixel in from its outline) where the scan holds floor or ceiling
+    points, over the same share of all ``rooms`` together: about 1 for rooms scanned like the rest, near 0 for
+    spaces the scanner never saw (wall cavities, shafts, floor outside); ``rooms``: per room its pixel rings
+    (exterior first); ``seen`` (H, W) bool, ``Evidence.seen``; all 1.0 without it."""
+    if seen is None or not rooms:
+        return [1.0] * len(rooms)
+    h, w = seen.shape
+    counts = []
+    for rings in rooms:
+        pts = [np.round(r).astype(np.int32) for r in rings]
+        lo = np.clip(np.min(pts[0], axis=0) - 2, 0, [w - 1, h - 1])
+        hi = np.clip(np.max(pts[0], axis=0) + 3, 1, [w, h])
+        mask = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.uint8)
+        cv2.fillPoly(mask, [p - lo for p in pts], 1)
+        inner = cv2.erode(mask, np.ones((3, 3), np.uint8)) > 0
+        counts.append((int(seen[lo[1] : hi[1], lo[0] : hi[0]][inner].sum()), int(inner.sum())))
+    total_seen, total = sum(c[0] for c in counts), sum(c[1] for c in counts)
+    if total_seen == 0:
+        return [1.0] * len(rooms)
+    reference = total_seen / total
+    return [(s / n) / reference if n else 0.0 for s, n in counts]
 
 
 @dataclass

@@ -61,7 +61,7 @@ from services.floorplan.density import DensityMap, density_map, points_bounds, s
 from services.floorplan.evidence import Evidence, compute_evidence, upper_band, vertical_extent
 from services.floorplan.game import SubGame, fit_proposals, objective_for, split_games
 from services.floorplan.levels import HeightHistogram, Storey, building_storeys, storey_mask
-from services.floorplan.metric import ClassicalMetric, SceneMetric
+from services.floorplan.metric import ClassicalMetric, SceneMetric, seen_ratios
 from services.floorplan.plan import FloorPlan, Room
 from services.floorplan.postprocess import PostprocessConfig, postprocess
 from services.floorplan.preview import preview_png
@@ -531,10 +531,12 @@ def clean_selection(
     config: PostprocessConfig | None = None,
 ) -> list[tuple[Polygon, int]]:
     """The search's rooms (pixel rings, room scores) post-processed as the pipeline does: (polygon in metres,
-    room index) per kept room; ``config`` defaults to the pipeline's (``regularise_deg`` snapping)."""
+    room index) per kept room; ``config`` defaults to the pipeline's (``regularise_deg`` snapping). How densely
+    the scan saw each room's floor comes from ``evidence.seen`` (``seen_ratios``)."""
     config = config or PostprocessConfig(regularise_deg=regularise_deg)
     theta = evidence.direction if regularise_deg > 0 else None
-    return postprocess(rings, scores, transform, config, theta, evidence.wall, evidence.slanted)
+    seen = seen_ratios(rings, evidence.seen)
+    return postprocess(rings, scores, transform, config, theta, evidence.wall, evidence.slanted, seen)
 
 
 def _merge_levels(levels: list[LevelResult], options: FloorplanOptions, read_s: float) -> FloorplanResult:

@@ -8,7 +8,8 @@ closer than ``merge_px`` (5 px, as the paper), drop straight vertices (turn unde
 wall directions and square off unsupported slanted edges (``regularise.py``),
 complete rooms through unscanned corners (``complete.py``), drop slivers and tiny holes, and cut
 overlaps between rooms out of the lower-scored room. Rooms under ``min_score_under_m2`` scoring under
-``min_score`` (their own fit, with walls along little of the outline) are dropped first. Then map every
+``min_score`` (their own fit, with walls along little of the outline) are dropped first, and so are rooms
+under ``min_seen_under_m2`` whose floor the scan saw under ``min_seen`` times as densely as the others'. Then map every
 vertex through the ``PixelTransform`` to metres.
 """
 
@@ -47,6 +48,10 @@ class PostprocessConfig:
     # this are dropped: rooms carved out of open floor with walls along almost none of their outline.
     min_score: float = 0.52
     min_score_under_m2: float = 10.0  # ... if smaller than this: a large floor area is a room even with walls unseen
+    # Rooms whose floor the scanner saw this much less than the others' (``metric.seen_ratios``) are dropped too:
+    # wall cavities, shafts and floor outside that walls and bridged openings enclose.
+    min_seen: float = 0.5
+    min_seen_under_m2: float = 8.0  # ... if smaller than this: a large space that walls enclose is a room, seen or not
 
 
 def merge_close_vertices(ring: np.ndarray, merge_px: float) -> np.ndarray:
@@ -143,6 +148,7 @@ def postprocess(
     theta: float | None = None,
     wall: np.ndarray | None = None,
     slanted: Sequence[float] = (),
+    seen: Sequence[float] | None = None,
 ) -> list[tuple[Polygon, int]]:
     """Clean pixel-space rooms (lists of rings) into valid metric polygons; returns (polygon in metres,
     index of the input room) for each room kept, in input order. ``theta``: the walls' dominant
@@ -150,13 +156,17 @@ def postprocess(
     its normal are snapped onto them (``regularise.py``; None or 0 degrees: off). ``wall`` (H, W)
     bool wall evidence: with ``theta``, rooms are completed through unscanned corners (``complete.py``) and
     slanted edges up to ``slant_m`` long that no wall supports and that follow none of the ``slanted`` wall
-    directions (radians modulo 90 degrees, ``Evidence.slanted``) are squared off."""
+    directions (radians modulo 90 degrees, ``Evidence.slanted``) are squared off. ``seen``: per room its
+    ``metric.seen_ratios`` (None: all seen)."""
     mpp = transform.metres_per_pixel
     min_area = config.min_room_m2 / mpp**2
     min_hole = config.min_hole_m2 / mpp**2
     cleaned: list[tuple[int, Polygon]] = []
     for i, rings in enumerate(rooms):
-        if scores[i] < config.min_score and abs(signed_area_uv(rings[0])) * mpp**2 < config.min_score_under_m2:
+        area_m2 = abs(signed_area_uv(rings[0])) * mpp**2
+        if scores[i] < config.min_score and area_m2 < config.min_score_under_m2:
+            continue
+        if seen is not None and seen[i] < config.min_seen and area_m2 < config.min_seen_under_m2:
             continue
         kept = clean_rings(rings, config)
         if not kept:

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from services.floorplan.evidence import compute_evidence
-from services.floorplan.metric import ClassicalMetric, one_lobe
+from services.floorplan.metric import ClassicalMetric, one_lobe, room_side, seen_ratios
 from services.floorplan.segments import ClassicalSegmenter
 from tests.floorplan.synthetic import WALL, draw_map, rect
 
@@ -140,3 +140,42 @@ def test_one_lobe_is_never_wrong_on_random_polygons():
             skipped += 1
             assert _lobes(mask, 27, min_px=20) <= 1  # the neck test counts lobes of 0.5 m2, 139 px at 0.06 m/px
     assert skipped >= 100  # the convex ones (about half) are skipped
+
+
+def test_a_room_runs_up_to_its_wall_face():
+    """The region term is best for the outline through the first wall pixel off the floor (where the scan's wall
+    points lie), below it for the outline on the floor's edge or across the whole wall."""
+    evidence = compute_evidence(draw_map((80, 100), [rect(10, 10, 90, 70)], wall_px=5), 0.05)
+    floor = evidence.interior
+    face = room_side(floor, evidence.wall, 1)
+    across = room_side(floor, evidence.wall, 4)
+    assert (face & ~floor).any() and (across & ~face).any() and not (face & ~floor & ~evidence.wall).any()
+
+    def region(metric: ClassicalMetric, mask: np.ndarray) -> float:
+        return float(metric.region(torch.tensor(mask, dtype=torch.float32), (0, 0, 100, 80)))
+
+    metric = ClassicalMetric(evidence)
+    assert region(metric, face) == pytest.approx(1.0)
+    assert region(metric, face) > region(metric, floor) + 0.01
+    assert region(metric, face) > region(metric, across) + 0.05
+    plain = ClassicalMetric(evidence, face_px=0)
+    assert region(plain, floor) == pytest.approx(1.0) and region(plain, face) < 1.0
+    # An occupancy map draws the wall itself: its rooms end on the free cells.
+    image = draw_map((80, 100), [rect(10, 10, 90, 70)], wall_px=5)
+    occupancy = compute_evidence(image, 0.05, known_free=image < 0.5)
+    assert not occupancy.faces
+    assert region(ClassicalMetric(occupancy), occupancy.interior) == pytest.approx(1.0)
+
+
+def test_seen_ratios_compare_rooms_with_the_scan_as_a_whole():
+    """A room scanned as sparsely as the others scores about 1 at any sampling density; one with no floor point
+    scores 0; without floor evidence every room scores 1."""
+    rooms = [[rect(10, 10, 60, 60)], [rect(70, 10, 120, 60)], [rect(130, 10, 150, 60)]]
+    for step in (1, 3, 7):
+        seen = np.zeros((80, 160), bool)
+        seen[::step, :125:step] = True  # the first two rooms sampled alike, the third never
+        ratios = seen_ratios(rooms, seen)
+        assert ratios[0] == pytest.approx(ratios[1], rel=0.15) and 0.8 < ratios[0] < 2.0
+        assert ratios[2] == 0.0
+    assert seen_ratios(rooms, None) == [1.0, 1.0, 1.0]
+    assert seen_ratios(rooms, np.zeros((80, 160), bool)) == [1.0, 1.0, 1.0]
