@@ -11,8 +11,8 @@ scores a plan by two IoU-like terms in [0, 1]:
 - region agreement: the soft IoU between the rooms' occupancy clamp(F, 0, 1) and the interior
   evidence E (free floor, small clutter holes filled, and in a scan the first wall pixel off it: the wall
   points lie on the wall's face, and a room runs up to that face). Covering walls or unscanned space, or
-  missing free floor, lowers it; a covered wall pixel counts ``1 + gamma`` times in the union, so a
-  room drawn across the wall between two rooms pays for it. Its gradient pushes each edge outward
+  missing free floor, lowers it; a covered wall pixel (beyond the face) counts ``1 + gamma`` times in the
+  union, so a room drawn across the wall between two rooms pays for it. Its gradient pushes each edge outward
   over free floor and stops it at walls (a region-based active contour);
 - boundary agreement: the mean blurred wall evidence under the soft room outlines
   tanh(|dF/du| + |dF/dv|), i.e. "edges lie on walls, corners on wall corners". It separates a room
@@ -84,11 +84,21 @@ def one_lobe(mask: np.ndarray, kernel_px: int) -> bool:
 
 def room_side(interior: np.ndarray, wall: np.ndarray, face_px: int) -> np.ndarray:
     """``interior`` (H, W) bool grown by ``face_px`` pixels into ``wall`` (H, W) bool: the wall pixels next to
-    the floor hold the wall's face, where a room's outline lies (Structured3D's convention); 0: ``interior``."""
+    the floor hold the wall's face, where a room's outline lies (Structured3D's convention); 0: ``interior``.
+    A wall with floor within ``face_px`` on both sides of a pixel (along a row or a column) stays wall: there it
+    is the whole wall between two rooms, not one room's face."""
     if face_px <= 0:
         return interior.copy()
     kernel = np.ones((2 * face_px + 1, 2 * face_px + 1), np.uint8)
-    return interior | (wall & (cv2.dilate(interior.astype(np.uint8), kernel) > 0))
+    floor = interior.astype(np.uint8)
+    reach = face_px + 1
+    # Floor within face_px on the left and on the right of a pixel (or above and below): a thin wall.
+    left = cv2.dilate(floor, np.ones((1, reach), np.uint8), anchor=(reach - 1, 0)) > 0
+    right = cv2.dilate(floor, np.ones((1, reach), np.uint8), anchor=(0, 0)) > 0
+    above = cv2.dilate(floor, np.ones((reach, 1), np.uint8), anchor=(0, reach - 1)) > 0
+    below = cv2.dilate(floor, np.ones((reach, 1), np.uint8), anchor=(0, 0)) > 0
+    thin = (left & right) | (above & below)
+    return interior | (wall & (cv2.dilate(floor, kernel) > 0) & ~thin)
 
 
 @dataclass
@@ -193,8 +203,9 @@ class ClassicalMetric:
         return f
 
     def room_scores(self, rooms: list[list[np.ndarray]]) -> list[float]:
-        """Each room's own fit in [0, 1]: (1 - beta) * share of its area on interior evidence + beta * its
-        outline's mean wall evidence; ``rooms``: per room its pixel rings (exterior first)."""
+        """Each room's own fit in [0, 1]: (1 - beta) * share of its area on interior evidence (with the wall
+        faces, as the region term) + beta * its outline's mean wall evidence; ``rooms``: per room its pixel rings
+        (exterior first)."""
         interior = self._room_side
         wall = self.evidence.wall_soft
         h, w = interior.shape
@@ -238,7 +249,7 @@ def seen_ratios(rooms: list[list[np.ndarray]], seen: np.ndarray | None) -> list[
     if total_seen == 0:
         return [1.0] * len(rooms)
     reference = total_seen / total
-    return [(s / n) / reference if n else 0.0 for s, n in counts]
+    return [(s / n) / reference if n else 1.0 for s, n in counts]  # no pixel to judge by: no evidence
 
 
 @dataclass

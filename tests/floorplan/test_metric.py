@@ -169,7 +169,7 @@ def test_a_room_runs_up_to_its_wall_face():
 
 def test_seen_ratios_compare_rooms_with_the_scan_as_a_whole():
     """A room scanned as sparsely as the others scores about 1 at any sampling density; one with no floor point
-    scores 0; without floor evidence every room scores 1."""
+    scores 0; without floor evidence every room scores 1. Rooms are (u, v) rings on a (rows = v, cols = u) map."""
     rooms = [[rect(10, 10, 60, 60)], [rect(70, 10, 120, 60)], [rect(130, 10, 150, 60)]]
     for step in (1, 3, 7):
         seen = np.zeros((80, 160), bool)
@@ -177,5 +177,25 @@ def test_seen_ratios_compare_rooms_with_the_scan_as_a_whole():
         ratios = seen_ratios(rooms, seen)
         assert ratios[0] == pytest.approx(ratios[1], rel=0.15) and 0.8 < ratios[0] < 2.0
         assert ratios[2] == 0.0
+    seen = np.zeros((80, 160), bool)
+    seen[:, 100:] = True  # columns (u) from 100 on: the second room's right part and the third room
+    first, second, third = seen_ratios(rooms, seen)
+    # Filled outlines eroded by one pixel: 49 x 49, 49 x 49 (20 columns seen) and 19 x 49 pixels (all seen).
+    reference = (20 * 49 + 19 * 49) / (2 * 49 * 49 + 19 * 49)
+    assert first == 0.0
+    assert second == pytest.approx(20 / 49 / reference)
+    assert third == pytest.approx(1 / reference)
     assert seen_ratios(rooms, None) == [1.0, 1.0, 1.0]
     assert seen_ratios(rooms, np.zeros((80, 160), bool)) == [1.0, 1.0, 1.0]
+
+
+def test_a_thin_wall_between_two_rooms_stays_wall():
+    """Where floor lies on both sides of a one-pixel wall, no room owns it: a room across it still pays."""
+    interior = np.ones((20, 40), bool)
+    wall = np.zeros((20, 40), bool)
+    for column, width in ((10, 1), (25, 3)):
+        wall[:, column : column + width] = True
+    interior &= ~wall
+    side = room_side(interior, wall, 1)
+    assert not side[:, 10].any()  # the one-pixel wall
+    assert side[:, 25].all() and not side[:, 26].any() and side[:, 27].all()  # two faces and the core

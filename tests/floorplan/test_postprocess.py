@@ -158,3 +158,24 @@ def test_a_small_space_the_scanner_never_saw_is_dropped() -> None:
     assert len(postprocess(rooms, [0.7] * 4, frame, config)) == 4
     config = PostprocessConfig(complete=False, regularise_deg=0, min_seen=0.0)
     assert len(postprocess(rooms, [0.7] * 4, frame, config, seen=seen)) == 4
+
+
+def test_the_pipeline_drops_small_rooms_whose_floor_the_scan_never_saw() -> None:
+    """``compute_evidence`` keeps the floor points' pixels of a scan and ``clean_selection`` judges the rooms by
+    them: of two rooms of a drawn map, the small one without floor points goes."""
+    from services.floorplan.evidence import compute_evidence
+    from services.floorplan.pipeline import clean_selection
+    from tests.floorplan.synthetic import draw_map, rect
+
+    image = draw_map((120, 200), [rect(10, 10, 130, 110), rect(134, 10, 190, 60)])
+    seen = np.zeros(image.shape, bool)
+    seen[::2, :130:2] = True  # the floor points of the large room only
+    evidence = compute_evidence(image, 0.05, slab_seen=seen)
+    assert evidence.seen is not None and evidence.seen.sum() == seen.sum() and evidence.faces
+    assert not compute_evidence(image, 0.05, known_free=image < 0.5).faces
+    frame = PixelTransform(origin_x=0.0, origin_y=6.0, metres_per_pixel=0.05, width=200, height=120)
+    rooms = [[_box(12, 12, 128, 108)], [_box(136, 12, 188, 58)]]  # 29 m2 seen, 6 m2 unseen
+    kept = clean_selection(rooms, [0.8, 0.8], evidence, frame, regularise_deg=0.0)
+    assert [index for _, index in kept] == [0]
+    evidence.seen[:60, 134:190:2] = True
+    assert [index for _, index in clean_selection(rooms, [0.8, 0.8], evidence, frame, 0.0)] == [0, 1]
