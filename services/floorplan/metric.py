@@ -101,6 +101,18 @@ def room_side(interior: np.ndarray, wall: np.ndarray, face_px: int) -> np.ndarra
     return interior | (wall & (cv2.dilate(floor, kernel) > 0) & ~thin)
 
 
+def room_mask(rings: list[np.ndarray], shape: tuple[int, int]) -> tuple[np.ndarray, tuple[slice, slice]]:
+    """A room's filled pixel rings (exterior first, holes even-odd) as a uint8 mask over its box grown by 2 px
+    and clipped to ``shape`` (H, W), with the box's (rows, cols) slices of the map."""
+    h, w = shape
+    pts = [np.round(r).astype(np.int32) for r in rings]
+    lo = np.clip(np.min(pts[0], axis=0) - 2, 0, [w - 1, h - 1])
+    hi = np.clip(np.max(pts[0], axis=0) + 3, 1, [w, h])
+    mask = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.uint8)
+    cv2.fillPoly(mask, [p - lo for p in pts], 1)
+    return mask, (slice(lo[1], hi[1]), slice(lo[0], hi[0]))
+
+
 @dataclass
 class ClassicalMetric:
     """The classical stand-in for the metric network (module docstring); ``beta`` weighs the boundary term."""
@@ -211,16 +223,11 @@ class ClassicalMetric:
         h, w = interior.shape
         out = []
         for rings in rooms:
-            pts = [np.round(r).astype(np.int32) for r in rings]
-            lo = np.clip(np.min(pts[0], axis=0) - 2, 0, [w - 1, h - 1])
-            hi = np.clip(np.max(pts[0], axis=0) + 3, 1, [w, h])
-            mask = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.uint8)
-            cv2.fillPoly(mask, [p - lo for p in pts], 1)
+            mask, crop = room_mask(rings, (h, w))
             area = float(mask.sum())
             if area <= 0:
                 out.append(0.0)
                 continue
-            crop = (slice(lo[1], hi[1]), slice(lo[0], hi[0]))
             precision = float((mask * interior[crop]).sum()) / area
             edges = soft_edges(torch.as_tensor(mask, dtype=torch.float32)).numpy()
             bound = float((edges * wall[crop]).sum() / max(edges.sum(), 1e-6))
@@ -235,16 +242,11 @@ def seen_ratios(rooms: list[list[np.ndarray]], seen: np.ndarray | None) -> list[
     (exterior first); ``seen`` (H, W) bool, ``Evidence.seen``; all 1.0 without it."""
     if seen is None or not rooms:
         return [1.0] * len(rooms)
-    h, w = seen.shape
     counts = []
     for rings in rooms:
-        pts = [np.round(r).astype(np.int32) for r in rings]
-        lo = np.clip(np.min(pts[0], axis=0) - 2, 0, [w - 1, h - 1])
-        hi = np.clip(np.max(pts[0], axis=0) + 3, 1, [w, h])
-        mask = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.uint8)
-        cv2.fillPoly(mask, [p - lo for p in pts], 1)
+        mask, crop = room_mask(rings, seen.shape)
         inner = cv2.erode(mask, np.ones((3, 3), np.uint8)) > 0
-        counts.append((int(seen[lo[1] : hi[1], lo[0] : hi[0]][inner].sum()), int(inner.sum())))
+        counts.append((int(seen[crop][inner].sum()), int(inner.sum())))
     total_seen, total = sum(c[0] for c in counts), sum(c[1] for c in counts)
     if total_seen == 0:
         return [1.0] * len(rooms)
