@@ -9,8 +9,8 @@ wall directions and square off unsupported slanted edges (``regularise.py``),
 complete rooms through unscanned corners (``complete.py``), drop slivers and tiny holes, and cut
 overlaps between rooms out of the lower-scored room. Rooms under ``min_score_under_m2`` scoring under
 ``min_score`` (their own fit, with walls along little of the outline) are dropped first, and so are rooms
-under ``min_seen_under_m2`` whose floor the scan saw under ``min_seen`` times as densely as the others'. Then map every
-vertex through the ``PixelTransform`` to metres.
+under ``min_seen_under_m2`` whose floor the scan saw under ``min_seen`` times as densely as all the rooms'
+together. Then map every vertex through the ``PixelTransform`` to metres.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ class PostprocessConfig:
     # this are dropped: rooms carved out of open floor with walls along almost none of their outline.
     min_score: float = 0.52
     min_score_under_m2: float = 10.0  # ... if smaller than this: a large floor area is a room even with walls unseen
-    # Rooms whose floor the scanner saw this much less than the others' (``metric.seen_ratios``) are dropped too:
+    # Rooms whose floor the scanner saw this much less than all the rooms' together (``metric.seen_ratios``) go too:
     # wall cavities, shafts and floor outside that walls and bridged openings enclose.
     min_seen: float = 0.5
     min_seen_under_m2: float = 8.0  # ... if smaller than this: a large space that walls enclose is a room, seen or not
