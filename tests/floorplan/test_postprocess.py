@@ -147,9 +147,9 @@ def test_a_vertex_turning_by_under_8_degrees_is_no_corner() -> None:
 
 
 def test_a_small_space_the_scanner_never_saw_is_dropped() -> None:
-    """A room under ``min_seen_under_m2`` whose floor the scan saw under ``min_seen`` times as densely as the
-    others' (s3d-plans scene 12: a 0.5 m wall cavity, no floor point in it) is no room; a large enclosed space
-    is one, seen or not, and ``min_seen=0`` keeps every room."""
+    """A room under ``min_seen_under_m2`` whose floor the scan saw under ``min_seen`` times as densely as all the
+    rooms' together (s3d-plans scene 12: a 0.5 m wall cavity, no floor point in it) is no room; a large enclosed
+    space is one, seen or not, and ``min_seen=0`` keeps every room."""
     frame = PixelTransform(origin_x=0.0, origin_y=10.0, metres_per_pixel=0.05, width=300, height=300)
     rooms = [[_box(20, 20, 120, 120)], [_box(140, 20, 180, 60)], [_box(140, 140, 280, 280)], [_box(200, 20, 240, 60)]]
     seen = [1.2, 0.2, 0.2, 0.8]  # 25 m2 seen, 4 m2 unseen, 49 m2 unseen, 4 m2 seen
