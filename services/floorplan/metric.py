@@ -14,9 +14,11 @@ scores a plan by two IoU-like terms in [0, 1]:
   missing free floor, lowers it; a covered wall pixel (beyond the face) counts ``1 + gamma`` times in the
   union, so a room drawn across the wall between two rooms pays for it. Its gradient pushes each edge outward
   over free floor and stops it at walls (a region-based active contour);
-- boundary agreement: the mean blurred wall evidence under the soft room outlines
-  tanh(|dF/du| + |dF/dv|), i.e. "edges lie on walls, corners on wall corners". It separates a room
-  split in two (the split line crosses free floor) from the true room, and pulls edges onto walls.
+- boundary agreement: the mean blurred wall evidence under the soft room outlines tanh(|dF/du|) and
+  tanh(|dF/dv|), each read between the two pixels it parts (``edge_mean``), i.e. "edges lie on walls,
+  corners on wall corners". It separates a room split in two (the split line crosses free floor) from
+  the true room, and pulls edges onto walls: in a scan onto the wall faces (``face_evidence``), in an
+  occupancy map onto the drawn walls (``Evidence.wall_soft``).
 
 f = (1 - beta) * region + beta * boundary - rho * necked - rho_walls * inner_walls, two shape checks
 without gradient (``shape_penalties``): rooms that an erosion by half a wide opening splits into
@@ -52,13 +54,19 @@ class SceneMetric(Protocol):
     def __call__(self, density: torch.Tensor, index_image: torch.Tensor, window: Window) -> torch.Tensor: ...
 
 
-def soft_edges(image: torch.Tensor) -> torch.Tensor:
-    """tanh(|d/du| + |d/dv|) of an (h, w) image with forward differences, zero-padded to (h, w)."""
-    du = (image[:, 1:] - image[:, :-1]).abs()
-    dv = (image[1:, :] - image[:-1, :]).abs()
-    du = torch.nn.functional.pad(du, (0, 1, 0, 0))
-    dv = torch.nn.functional.pad(dv, (0, 0, 0, 1))
-    return torch.tanh(du + dv)
+def soft_edges(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The soft outlines of an (h, w) image: tanh(|d/du|), (h, w - 1), and tanh(|d/dv|), (h - 1, w), each
+    on the half-pixel grid between the two pixels whose difference it takes (forward differences)."""
+    return torch.tanh((image[:, 1:] - image[:, :-1]).abs()), torch.tanh((image[1:, :] - image[:-1, :]).abs())
+
+
+def edge_mean(edges: tuple[torch.Tensor, torch.Tensor], image: torch.Tensor) -> torch.Tensor:
+    """The mean of an (h, w) ``image`` under ``soft_edges``, each edge reading the mean of the two pixels it
+    parts: an outline between pixels reads the image there, not half a pixel to its left or above."""
+    du, dv = edges
+    across_u = 0.5 * (image[:, 1:] + image[:, :-1])
+    across_v = 0.5 * (image[1:, :] + image[:-1, :])
+    return ((du * across_u).sum() + (dv * across_v).sum()) / (du.sum() + dv.sum()).clamp(min=1e-6)
 
 
 def one_lobe(mask: np.ndarray, kernel_px: int) -> bool:
@@ -101,6 +109,19 @@ def room_side(interior: np.ndarray, wall: np.ndarray, face_px: int) -> np.ndarra
     return interior | (wall & (cv2.dilate(floor, kernel) > 0) & ~thin)
 
 
+def face_evidence(evidence: Evidence, face_px: int, blur_px: float, virtual_weight: float) -> np.ndarray:
+    """Boundary evidence of a scan, (H, W) in [0, 1]: its wall faces (the wall pixels within ``face_px`` of the
+    free floor, where the wall points lie) and its virtual walls (at ``virtual_weight``), blurred by ``blur_px``
+    and scaled to a maximum of 1. An outline reads it highest through a face pixel's centre, the face's expected
+    place; the blurred whole wall peaks on the wall's centre line and pulls outlines into the wall."""
+    kernel = np.ones((2 * face_px + 1, 2 * face_px + 1), np.uint8)
+    faces = (evidence.wall & (cv2.dilate(evidence.interior.astype(np.uint8), kernel) > 0)).astype(np.float32)
+    if evidence.virtual is not None:
+        faces = np.maximum(faces, virtual_weight * evidence.virtual.astype(np.float32))
+    faces = cv2.GaussianBlur(faces, (0, 0), max(blur_px, 0.5))
+    return faces / max(float(faces.max()), 1e-12)
+
+
 def room_mask(rings: list[np.ndarray], shape: tuple[int, int]) -> tuple[np.ndarray, tuple[slice, slice]]:
     """A room's filled pixel rings (exterior first, holes even-odd) as a uint8 mask over its box grown by 2 px
     and clipped to ``shape`` (H, W), with the box's (rows, cols) slices of the map."""
@@ -127,13 +148,21 @@ class ClassicalMetric:
     neck_m: float = 1.3
     lobe_m2: float = 0.5
     face_px: int = 1  # wall pixels off the free floor that hold the wall's face (room side; ``Evidence.faces``)
+    face_blur_m: float = 0.05  # blur of the scan's wall faces that the boundary term reads (``face_evidence``)
+    virtual_face: float = 0.5  # ... and the weight of its virtual walls there
     device: torch.device | str = "cpu"
 
     def __post_init__(self) -> None:
         ev = self.evidence
-        self._room_side = room_side(ev.interior, ev.wall, self.face_px if ev.faces else 0)
+        faces = ev.faces and self.face_px > 0
+        self._room_side = room_side(ev.interior, ev.wall, self.face_px if faces else 0)
         self._interior = torch.as_tensor(self._room_side, dtype=torch.float32, device=self.device)
-        self._wall = torch.as_tensor(ev.wall_soft, dtype=torch.float32, device=self.device)
+        boundary = (
+            face_evidence(ev, self.face_px, self.face_blur_m / ev.metres_per_pixel, self.virtual_face)
+            if faces
+            else ev.wall_soft
+        )
+        self._wall = torch.as_tensor(boundary, dtype=torch.float32, device=self.device)
         real = ev.wall & ~ev.interior
         virtual = ev.virtual if ev.virtual is not None else np.zeros_like(real)
         self._real_np = real.astype(np.uint8)
@@ -152,9 +181,9 @@ class ClassicalMetric:
         union = interior.sum() + (occupancy * (1.0 - interior + self.gamma * blocked.to(occupancy))).sum()
         return inter / union.clamp(min=1.0)
 
-    def boundary(self, edges: torch.Tensor, window: Window) -> torch.Tensor:
+    def boundary(self, edges: tuple[torch.Tensor, torch.Tensor], window: Window) -> torch.Tensor:
         _, wall, _ = self.crops(window)
-        return (edges * wall.to(edges)).sum() / edges.sum().clamp(min=1e-6)
+        return edge_mean(edges, wall.to(edges[0]))
 
     def shape_penalties(self, index_image: torch.Tensor, window: Window) -> tuple[float, float]:
         """Two no-gradient room-shape checks on the hard labels of F, each a mean over rooms in [0, 1]:
@@ -216,8 +245,9 @@ class ClassicalMetric:
 
     def room_scores(self, rooms: list[list[np.ndarray]]) -> list[float]:
         """Each room's own fit in [0, 1]: (1 - beta) * share of its area on interior evidence (with the wall
-        faces, as the region term) + beta * its outline's mean wall evidence; ``rooms``: per room its pixel rings
-        (exterior first)."""
+        faces, as the region term) + beta * its outline's mean wall evidence (the whole blurred wall,
+        ``Evidence.wall_soft``, on which post-processing's ``min_score`` was set); ``rooms``: per room its pixel
+        rings (exterior first)."""
         interior = self._room_side
         wall = self.evidence.wall_soft
         h, w = interior.shape
@@ -229,8 +259,8 @@ class ClassicalMetric:
                 out.append(0.0)
                 continue
             precision = float((mask * interior[crop]).sum()) / area
-            edges = soft_edges(torch.as_tensor(mask, dtype=torch.float32)).numpy()
-            bound = float((edges * wall[crop]).sum() / max(edges.sum(), 1e-6))
+            edges = soft_edges(torch.as_tensor(mask, dtype=torch.float32))
+            bound = float(edge_mean(edges, torch.as_tensor(wall[crop])))
             out.append((1.0 - self.beta) * precision + self.beta * bound)
         return out
 

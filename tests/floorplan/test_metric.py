@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import fields, replace
+
 import cv2
 import numpy as np
 import pytest
 import torch
 
 from services.floorplan.evidence import compute_evidence
-from services.floorplan.metric import ClassicalMetric, one_lobe, room_side, seen_ratios
+from services.floorplan.metric import ClassicalMetric, one_lobe, room_side, seen_ratios, soft_edges
 from services.floorplan.segments import ClassicalSegmenter
 from tests.floorplan.synthetic import WALL, draw_map, rect
 
@@ -199,3 +201,42 @@ def test_a_thin_wall_between_two_rooms_stays_wall():
     side = room_side(interior, wall, 1)
     assert not side[:, 10].any()  # the one-pixel wall
     assert side[:, 25].all() and not side[:, 26].any() and side[:, 27].all()  # two faces and the core
+
+
+def test_outlines_read_the_wall_evidence_where_they_lie():
+    """Mirroring or transposing the map and the plan together leaves the boundary term and the room scores as they
+    were: each soft outline reads the wall evidence between the two pixels it parts. (Reading the pixel to its
+    left or above instead pulled every room's right and bottom edges half a pixel outward in refinement.)"""
+    h, w = 80, 100
+    evidence = compute_evidence(draw_map((h, w), [rect(10, 10, 55, 70), rect(55, 10, 90, 70)], wall_px=3), 0.05)
+    index = torch.zeros(h, w)
+    index[12:68, 12:54] = 1.0
+    index[68, 12:54] = 0.6  # sub-pixel edges, as the soft rasteriser draws them
+    index[12:68, 54] = 0.3
+    index[12:68, 56:88] = 2.0
+    index[12:68, 88] = 1.2
+    rooms = [[rect(12, 12, 54, 68)], [rect(56, 12, 88, 68)]]
+
+    def scored(image_turn, ring_turn) -> tuple[float, list[float]]:
+        arrays = {
+            f.name: np.ascontiguousarray(image_turn(torch.as_tensor(getattr(evidence, f.name).copy())).numpy())
+            for f in fields(evidence)
+            if isinstance(getattr(evidence, f.name), np.ndarray)
+        }
+        metric = ClassicalMetric(replace(evidence, **arrays))
+        image = image_turn(index)
+        window = (0, 0, image.shape[1], image.shape[0])
+        boundary = float(metric.boundary(soft_edges(image), window))
+        return boundary, metric.room_scores([[ring_turn(ring) for ring in room] for room in rooms])
+
+    boundary, scores = scored(lambda t: t, lambda r: r)
+    assert 0.05 < boundary < 0.95
+    turns = {
+        "mirror u": (lambda t: t.flip(-1), lambda r: np.c_[w - 1 - r[:, 0], r[:, 1]]),
+        "mirror v": (lambda t: t.flip(-2), lambda r: np.c_[r[:, 0], h - 1 - r[:, 1]]),
+        "transpose": (lambda t: t.transpose(-1, -2), lambda r: r[:, ::-1].copy()),
+    }
+    for name, (image_turn, ring_turn) in turns.items():
+        other, other_scores = scored(image_turn, ring_turn)
+        assert other == pytest.approx(boundary, rel=1e-5), name
+        assert other_scores == pytest.approx(scores, rel=1e-5), name

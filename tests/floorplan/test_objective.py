@@ -11,7 +11,7 @@ from services.engine.game import Proposal
 from services.engine.refine import Refinement
 from services.floorplan.evidence import compute_evidence
 from services.floorplan.game import MonteFloorObjective
-from services.floorplan.metric import ClassicalMetric
+from services.floorplan.metric import ClassicalMetric, room_side
 from services.floorplan.objective import (
     REFINEMENT,
     SCORING,
@@ -93,3 +93,27 @@ def test_refinement_moves_perturbed_corners_back_onto_walls():
     target = rect(11, 11, 59, 49)  # the inner faces of the 3-px walls
     assert before >= 3.0
     assert np.abs(after - target).max() < 1.5, after
+
+
+def test_refinement_puts_outlines_through_the_scanned_wall_faces():
+    """Thick walls as a scan draws them (wall points on the faces): refined from a box 1.5 px inside the room or
+    from one across the faces, every vertex ends within 0.35 px of the faces' pixel centres (where the faces
+    lie on average), on all four sides alike. (Reading the whole blurred wall pulled the outlines about two thirds
+    of a pixel into the walls.)"""
+    evidence = compute_evidence(draw_map((64, 72), [rect(10, 10, 60, 50)], wall_px=5), 0.05)
+    assert evidence.faces
+    faces = evidence.wall & room_side(evidence.interior, evidence.wall, 1)
+    row, column = np.nonzero(faces[30])[0], np.nonzero(faces[:, 36])[0]  # also the walls' outer faces
+    left, right = row[row < 36].max(), row[row > 36].min()
+    top, bottom = column[column < 30].max(), column[column > 30].min()
+    assert (left, top, right, bottom) == (13, 13, 57, 47)
+    target = rect(left, top, right, bottom)
+    objective = FloorplanObjective(
+        torch.tensor(evidence.density), ClassicalMetric(evidence), {0: evidence.interior.copy()}, (0, 0, 72, 64)
+    )
+    for start in (target + [[1.5, 1.5], [-1.5, 1.5], [-1.5, -1.5], [1.5, -1.5]], target + 0.5 * np.sign(target - 36)):
+        prop = Proposal(0, 0, [torch.tensor(start, dtype=torch.float32)], payload=RoomProposal(0, 0.01, [start]))
+        refinement = Refinement([prop], learning_rate=0.25)
+        refinement.step(MonteFloorObjective(objective), 80)
+        after = refinement.detached()[0][0].numpy()
+        assert np.abs(after - target).max() < 0.35, (after, target)
