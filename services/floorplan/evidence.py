@@ -70,9 +70,9 @@ class Evidence:
     ``wall``: boolean wall pixels; ``free``: boolean free floor (footprint, not wall);
     ``interior``: ``free`` with small holes (furniture, clutter) filled, the area rooms should cover;
     ``footprint``: the scanned area and the floor its walls and bridged openings enclose;
-    ``wall_soft``: blurred wall evidence in [0, 1] used to score room boundaries; ``virtual``: bridges
-    across wall openings (doors, wide openings) between collinear wall pieces, the room separations a
-    person draws where there is no wall;
+    ``wall_soft``: the blurred whole wall in [0, 1], the boundary evidence of occupancy maps and of room
+    scores; ``virtual``: bridges across wall openings (doors, wide openings) between collinear wall pieces,
+    the room separations a person draws where there is no wall;
     ``direction``: the long walls' dominant direction modulo 90 degrees (radians, ``dominant_angle``);
     ``slanted``: further directions of long walls modulo 90 degrees (radians, ``slanted_angles``), each holding
     ``outline_slanted_share`` of them at least: post-processing keeps room edges along them slanted;

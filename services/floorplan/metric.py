@@ -109,17 +109,21 @@ def room_side(interior: np.ndarray, wall: np.ndarray, face_px: int) -> np.ndarra
     return interior | (wall & (cv2.dilate(floor, kernel) > 0) & ~thin)
 
 
-def face_evidence(evidence: Evidence, face_px: int, blur_px: float, virtual_weight: float) -> np.ndarray:
-    """Boundary evidence of a scan, (H, W) in [0, 1]: its wall faces (the wall pixels within ``face_px`` of the
-    free floor, where the wall points lie) and its virtual walls (at ``virtual_weight``), blurred by ``blur_px``
-    and scaled to a maximum of 1. An outline reads it highest through a face pixel's centre, the face's expected
-    place; the blurred whole wall peaks on the wall's centre line and pulls outlines into the wall."""
-    kernel = np.ones((2 * face_px + 1, 2 * face_px + 1), np.uint8)
-    faces = (evidence.wall & (cv2.dilate(evidence.interior.astype(np.uint8), kernel) > 0)).astype(np.float32)
+def face_evidence(evidence: Evidence, blur_px: float, virtual_weight: float) -> np.ndarray:
+    """Boundary evidence of a scan, (H, W) in [0, 1]: its wall faces (the wall pixels 8-connected to
+    ``evidence.interior``, where the wall points lie) and its virtual walls at ``virtual_weight``, blurred by a
+    Gaussian of ``blur_px`` sigma (at least 0.5 px) and scaled so that a straight one-pixel face reads 1 (clipped
+    at 1). An outline reads it highest through a face pixel's centre, the face's expected place; the blurred whole
+    wall (``Evidence.wall_soft``) peaks on the wall's centre line and pulls outlines into the wall."""
+    near_floor = cv2.dilate(evidence.interior.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    faces = (evidence.wall & near_floor).astype(np.float32)
     if evidence.virtual is not None:
         faces = np.maximum(faces, virtual_weight * evidence.virtual.astype(np.float32))
-    faces = cv2.GaussianBlur(faces, (0, 0), max(blur_px, 0.5))
-    return faces / max(float(faces.max()), 1e-12)
+    sigma = max(blur_px, 0.5)
+    line = np.zeros((1, 8 * int(np.ceil(sigma)) + 1), np.float32)  # one row of an endless vertical line
+    line[0, line.shape[1] // 2] = 1.0
+    peak = float(cv2.GaussianBlur(line, (0, 0), sigma).max())
+    return np.minimum(cv2.GaussianBlur(faces, (0, 0), sigma) / peak, 1.0)
 
 
 def room_mask(rings: list[np.ndarray], shape: tuple[int, int]) -> tuple[np.ndarray, tuple[slice, slice]]:
@@ -148,8 +152,8 @@ class ClassicalMetric:
     neck_m: float = 1.3
     lobe_m2: float = 0.5
     face_px: int = 1  # wall pixels off the free floor that hold the wall's face (room side; ``Evidence.faces``)
-    face_blur_m: float = 0.05  # blur of the scan's wall faces that the boundary term reads (``face_evidence``)
-    virtual_face: float = 0.5  # ... and the weight of its virtual walls there
+    face_blur_px: float = 1.0  # blur (sigma) of the scan's wall faces that the boundary term reads (``face_evidence``)
+    virtual_face: float = 0.5  # ... and the weight of its virtual walls there (``EvidenceConfig.virtual_wall``)
     device: torch.device | str = "cpu"
 
     def __post_init__(self) -> None:
@@ -157,11 +161,7 @@ class ClassicalMetric:
         faces = ev.faces and self.face_px > 0
         self._room_side = room_side(ev.interior, ev.wall, self.face_px if faces else 0)
         self._interior = torch.as_tensor(self._room_side, dtype=torch.float32, device=self.device)
-        boundary = (
-            face_evidence(ev, self.face_px, self.face_blur_m / ev.metres_per_pixel, self.virtual_face)
-            if faces
-            else ev.wall_soft
-        )
+        boundary = face_evidence(ev, self.face_blur_px, self.virtual_face) if faces else ev.wall_soft
         self._wall = torch.as_tensor(boundary, dtype=torch.float32, device=self.device)
         real = ev.wall & ~ev.interior
         virtual = ev.virtual if ev.virtual is not None else np.zeros_like(real)
@@ -245,9 +245,9 @@ class ClassicalMetric:
 
     def room_scores(self, rooms: list[list[np.ndarray]]) -> list[float]:
         """Each room's own fit in [0, 1]: (1 - beta) * share of its area on interior evidence (with the wall
-        faces, as the region term) + beta * its outline's mean wall evidence (the whole blurred wall,
-        ``Evidence.wall_soft``, on which post-processing's ``min_score`` was set); ``rooms``: per room its pixel
-        rings (exterior first)."""
+        faces, as the region term) + beta * its outline's mean wall evidence, read by ``edge_mean`` on the whole
+        blurred wall (``Evidence.wall_soft``: the scale post-processing's ``min_score`` is set on); ``rooms``: per
+        room its pixel rings (exterior first)."""
         interior = self._room_side
         wall = self.evidence.wall_soft
         h, w = interior.shape

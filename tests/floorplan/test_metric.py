@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from services.floorplan.evidence import compute_evidence
-from services.floorplan.metric import ClassicalMetric, one_lobe, room_side, seen_ratios, soft_edges
+from services.floorplan.metric import ClassicalMetric, face_evidence, one_lobe, room_side, seen_ratios, soft_edges
 from services.floorplan.segments import ClassicalSegmenter
 from tests.floorplan.synthetic import WALL, draw_map, rect
 
@@ -240,3 +240,19 @@ def test_outlines_read_the_wall_evidence_where_they_lie():
         other, other_scores = scored(image_turn, ring_turn)
         assert other == pytest.approx(boundary, rel=1e-5), name
         assert other_scores == pytest.approx(scores, rel=1e-5), name
+
+
+def test_face_evidence_peaks_on_the_faces_of_a_shared_wall():
+    """A wall 5 pixels or more thick between two rooms (10 cm at 2 cm a pixel): the evidence reads 1 on each
+    face and under a half in the wall's core; a virtual wall reads its weight."""
+    evidence = compute_evidence(draw_map((60, 80), [rect(5, 5, 40, 55), rect(40, 5, 75, 55)], wall_px=5), 0.05)
+    row = np.nonzero(evidence.wall[30, 30:50])[0] + 30
+    assert len(row) >= 5
+    left, right = row.min(), row.max()
+    faces = face_evidence(evidence, blur_px=1.0, virtual_weight=0.5)
+    assert faces[30, left] == pytest.approx(1.0, abs=0.05) and faces[30, right] == pytest.approx(1.0, abs=0.05)
+    assert faces[30, (left + right) // 2] < 0.5
+    virtual = np.zeros_like(evidence.wall)
+    virtual[20:40, 20] = True
+    bridged = face_evidence(replace(evidence, virtual=virtual), blur_px=1.0, virtual_weight=0.5)
+    assert bridged[30, 20] == pytest.approx(0.5, abs=0.02)

@@ -97,8 +97,8 @@ def test_refinement_moves_perturbed_corners_back_onto_walls():
 
 def test_refinement_puts_outlines_through_the_scanned_wall_faces():
     """Thick walls as a scan draws them (wall points on the faces): refined from a box 1.5 px inside the room or
-    from one across the faces, every vertex ends within 0.35 px of the faces' pixel centres (where the faces
-    lie on average), on all four sides alike. (Reading the whole blurred wall pulled the outlines about two thirds
+    from one across the faces, each side ends within 0.2 px of the faces' pixel centres (where the faces lie on
+    average) and every vertex within 0.4 px. (Reading the whole blurred wall pulled the outlines about two thirds
     of a pixel into the walls.)"""
     evidence = compute_evidence(draw_map((64, 72), [rect(10, 10, 60, 50)], wall_px=5), 0.05)
     assert evidence.faces
@@ -116,4 +116,6 @@ def test_refinement_puts_outlines_through_the_scanned_wall_faces():
         refinement = Refinement([prop], learning_rate=0.25)
         refinement.step(MonteFloorObjective(objective), 80)
         after = refinement.detached()[0][0].numpy()
-        assert np.abs(after - target).max() < 0.35, (after, target)
+        sides = [after[[0, 3], 0].mean() - left, after[[1, 2], 0].mean() - right]
+        sides += [after[[0, 1], 1].mean() - top, after[[2, 3], 1].mean() - bottom]
+        assert np.abs(sides).max() < 0.2 and np.abs(after - target).max() < 0.4, (after, target)
