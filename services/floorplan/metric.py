@@ -60,12 +60,16 @@ def soft_edges(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return torch.tanh((image[:, 1:] - image[:, :-1]).abs()), torch.tanh((image[1:, :] - image[:-1, :]).abs())
 
 
-def edge_mean(edges: tuple[torch.Tensor, torch.Tensor], image: torch.Tensor) -> torch.Tensor:
-    """The mean of an (h, w) ``image`` under ``soft_edges``, each edge reading the mean of the two pixels it
-    parts: an outline between pixels reads the image there, not half a pixel to its left or above."""
-    du, dv = edges
-    across_u = 0.5 * (image[:, 1:] + image[:, :-1])
-    across_v = 0.5 * (image[1:, :] + image[:-1, :])
+def between_pixels(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """An (h, w) image on the half-pixel grids of ``soft_edges``: the means of horizontal neighbours, (h, w - 1),
+    and of vertical neighbours, (h - 1, w)."""
+    return 0.5 * (image[:, 1:] + image[:, :-1]), 0.5 * (image[1:, :] + image[:-1, :])
+
+
+def edge_mean(edges: tuple[torch.Tensor, torch.Tensor], between: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+    """The mean of an image under ``soft_edges``, each edge reading the image between the two pixels it parts
+    (``between``: the image's ``between_pixels``), not half a pixel to their left or above."""
+    (du, dv), (across_u, across_v) = edges, between
     return ((du * across_u).sum() + (dv * across_v).sum()) / (du.sum() + dv.sum()).clamp(min=1e-6)
 
 
@@ -162,7 +166,7 @@ class ClassicalMetric:
         self._room_side = room_side(ev.interior, ev.wall, self.face_px if faces else 0)
         self._interior = torch.as_tensor(self._room_side, dtype=torch.float32, device=self.device)
         boundary = face_evidence(ev, self.face_blur_px, self.virtual_face) if faces else ev.wall_soft
-        self._wall = torch.as_tensor(boundary, dtype=torch.float32, device=self.device)
+        self._wall = between_pixels(torch.as_tensor(boundary, dtype=torch.float32, device=self.device))
         real = ev.wall & ~ev.interior
         virtual = ev.virtual if ev.virtual is not None else np.zeros_like(real)
         self._real_np = real.astype(np.uint8)
@@ -170,20 +174,18 @@ class ClassicalMetric:
         blocked = (ev.wall & ~self._room_side).astype(np.uint8) | self._virtual_np
         self._blocked = torch.as_tensor(blocked, dtype=torch.float32, device=self.device)
 
-    def crops(self, window: Window) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        u0, v0, u1, v1 = window
-        return self._interior[v0:v1, u0:u1], self._wall[v0:v1, u0:u1], self._blocked[v0:v1, u0:u1]
-
     def region(self, occupancy: torch.Tensor, window: Window) -> torch.Tensor:
-        interior, _, blocked = self.crops(window)
+        u0, v0, u1, v1 = window
+        interior, blocked = self._interior[v0:v1, u0:u1], self._blocked[v0:v1, u0:u1]
         interior = interior.to(occupancy)
         inter = (occupancy * interior).sum()
         union = interior.sum() + (occupancy * (1.0 - interior + self.gamma * blocked.to(occupancy))).sum()
         return inter / union.clamp(min=1.0)
 
     def boundary(self, edges: tuple[torch.Tensor, torch.Tensor], window: Window) -> torch.Tensor:
-        _, wall, _ = self.crops(window)
-        return edge_mean(edges, wall.to(edges[0]))
+        u0, v0, u1, v1 = window
+        across_u, across_v = self._wall
+        return edge_mean(edges, (across_u[v0:v1, u0 : u1 - 1].to(edges[0]), across_v[v0 : v1 - 1, u0:u1].to(edges[0])))
 
     def shape_penalties(self, index_image: torch.Tensor, window: Window) -> tuple[float, float]:
         """Two no-gradient room-shape checks on the hard labels of F, each a mean over rooms in [0, 1]:
@@ -260,7 +262,7 @@ class ClassicalMetric:
                 continue
             precision = float((mask * interior[crop]).sum()) / area
             edges = soft_edges(torch.as_tensor(mask, dtype=torch.float32))
-            bound = float(edge_mean(edges, torch.as_tensor(wall[crop])))
+            bound = float(edge_mean(edges, between_pixels(torch.as_tensor(wall[crop]))))
             out.append((1.0 - self.beta) * precision + self.beta * bound)
         return out
 
