@@ -166,7 +166,8 @@ class ClassicalMetric:
         self._room_side = room_side(ev.interior, ev.wall, self.face_px if faces else 0)
         self._interior = torch.as_tensor(self._room_side, dtype=torch.float32, device=self.device)
         boundary = face_evidence(ev, self.face_blur_px, self.virtual_face) if faces else ev.wall_soft
-        self._wall = between_pixels(torch.as_tensor(boundary, dtype=torch.float32, device=self.device))
+        # The boundary evidence on the half-pixel grids of the soft outlines (``between_pixels``), once per map.
+        self._boundary = between_pixels(torch.as_tensor(boundary, dtype=torch.float32, device=self.device))
         real = ev.wall & ~ev.interior
         virtual = ev.virtual if ev.virtual is not None else np.zeros_like(real)
         self._real_np = real.astype(np.uint8)
@@ -184,7 +185,7 @@ class ClassicalMetric:
 
     def boundary(self, edges: tuple[torch.Tensor, torch.Tensor], window: Window) -> torch.Tensor:
         u0, v0, u1, v1 = window
-        across_u, across_v = self._wall
+        across_u, across_v = self._boundary
         return edge_mean(edges, (across_u[v0:v1, u0 : u1 - 1].to(edges[0]), across_v[v0 : v1 - 1, u0:u1].to(edges[0])))
 
     def shape_penalties(self, index_image: torch.Tensor, window: Window) -> tuple[float, float]:
