@@ -22,9 +22,9 @@ scores a plan by two IoU-like terms in [0, 1]:
 
 f = (1 - beta) * region + beta * boundary - rho * necked - rho_walls * inner_walls, two shape checks
 without gradient (``shape_penalties``): rooms that an erosion by half a wide opening splits into
-lobes, and walls inside a room's interior. Two rooms joined through a door explain the free floor
-about as well as the rooms apart; these priors tell them apart (the learned network would learn
-them from data). It behaves like an IoU (1 for a plan whose rooms exactly
+lobes, and walls inside a room's interior that part it (floor on both sides). Two rooms joined
+through a door explain the free floor about as well as the rooms apart; these priors tell them apart
+(the learned network would learn them from data). It behaves like an IoU (1 for a plan whose rooms exactly
 fill the free floor and whose outlines all lie on walls) but it is *not* a learned estimate of the
 IoU against a ground truth: it cannot know about rooms the scan does not show.
 """
@@ -103,14 +103,19 @@ def room_side(interior: np.ndarray, wall: np.ndarray, face_px: int) -> np.ndarra
         return interior.copy()
     kernel = np.ones((2 * face_px + 1, 2 * face_px + 1), np.uint8)
     floor = interior.astype(np.uint8)
-    reach = face_px + 1
-    # Floor within face_px on the left and on the right of a pixel (or above and below): a thin wall.
+    thin = between_floor(floor, face_px)
+    return interior | (wall & (cv2.dilate(floor, kernel) > 0) & ~thin)
+
+
+def between_floor(floor: np.ndarray, reach_px: int) -> np.ndarray:
+    """(H, W) bool: the pixels with ``floor`` (H, W) uint8 within ``reach_px`` pixels on both sides, along
+    a row (left and right) or a column (above and below)."""
+    reach = reach_px + 1
     left = cv2.dilate(floor, np.ones((1, reach), np.uint8), anchor=(reach - 1, 0)) > 0
     right = cv2.dilate(floor, np.ones((1, reach), np.uint8), anchor=(0, 0)) > 0
     above = cv2.dilate(floor, np.ones((reach, 1), np.uint8), anchor=(0, reach - 1)) > 0
     below = cv2.dilate(floor, np.ones((reach, 1), np.uint8), anchor=(0, 0)) > 0
-    thin = (left & right) | (above & below)
-    return interior | (wall & (cv2.dilate(floor, kernel) > 0) & ~thin)
+    return (left & right) | (above & below)
 
 
 def face_evidence(evidence: Evidence, blur_px: float, virtual_weight: float) -> np.ndarray:
@@ -152,6 +157,7 @@ class ClassicalMetric:
     rho: float = 0.15
     rho_walls: float = 1.0  # a wall inside a room is strong evidence of two rooms (0.5 merged rooms across short walls)
     inner_m: float = 0.1
+    inner_sides_m: float = 0.5  # ... with the room's floor this close on both sides (shape_penalties)
     virtual_inner_m: float = 0.3
     neck_m: float = 1.3
     lobe_m2: float = 0.5
@@ -169,6 +175,7 @@ class ClassicalMetric:
         # The boundary evidence on the half-pixel grids of the soft outlines (``between_pixels``), once per map.
         self._boundary = between_pixels(torch.as_tensor(boundary, dtype=torch.float32, device=self.device))
         real = ev.wall & ~ev.interior
+        self._floor_np = ev.interior.astype(np.uint8)
         virtual = ev.virtual if ev.virtual is not None else np.zeros_like(real)
         self._real_np = real.astype(np.uint8)
         self._virtual_np = (virtual & ~real).astype(np.uint8)
@@ -197,7 +204,9 @@ class ClassicalMetric:
         - inner walls: wall pixels (not clutter) strictly inside the room (eroded by ``inner_m``; for the
           virtual walls across openings by ``virtual_inner_m``, as they are placed at a wall's end face
           while the segments meet on its centre line) per pixel of its outline, capped at 1 (a room
-          drawn across the wall between two rooms).
+          drawn across the wall between two rooms). A real wall pixel counts only with the room's floor
+          within ``inner_sides_m`` on both sides (``between_floor``, in the eroded room): a wall that parts
+          the room, not the room's own wall that an outline a few pixels off takes in along a whole side.
         """
         labels = np.rint(index_image.detach().cpu().numpy()).astype(np.int32)
         count = int(labels.max(initial=0))
@@ -214,6 +223,7 @@ class ClassicalMetric:
         inner = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_in + 1, 2 * r_in + 1))
         r_virtual = max(r_in, int(round(self.virtual_inner_m / mpp)))
         inner_virtual = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_virtual + 1, 2 * r_virtual + 1))
+        reach = max(1, int(round(self.inner_sides_m / mpp)))
         min_lobe = self.lobe_m2 / mpp**2
         # Each room is eroded in its box grown by the largest kernel radius (clipped to the window): inside it the
         # erosions equal those of the whole window, at a fraction of the cost.
@@ -227,7 +237,9 @@ class ClassicalMetric:
             cols = slice(max(0, box[1].start - pad), min(w, box[1].stop + pad))
             mask = (labels[rows, cols] == k).astype(np.uint8)
             area = int(mask.sum())
-            inside = int((cv2.erode(mask, inner) * real[rows, cols]).sum())
+            core = cv2.erode(mask, inner)
+            floor = core * self._floor_np[v0:v1, u0:u1][rows, cols]
+            inside = int((core * real[rows, cols] * between_floor(floor, reach)).sum())
             if has_virtual:
                 inside += int((cv2.erode(mask, inner_virtual) * virtual[rows, cols]).sum())
             outline = area - int(cv2.erode(mask, np.ones((3, 3), np.uint8)).sum())

@@ -10,7 +10,15 @@ import pytest
 import torch
 
 from services.floorplan.evidence import compute_evidence
-from services.floorplan.metric import ClassicalMetric, face_evidence, one_lobe, room_side, seen_ratios, soft_edges
+from services.floorplan.metric import (
+    ClassicalMetric,
+    between_floor,
+    face_evidence,
+    one_lobe,
+    room_side,
+    seen_ratios,
+    soft_edges,
+)
 from services.floorplan.segments import ClassicalSegmenter
 from tests.floorplan.synthetic import WALL, draw_map, rect
 
@@ -52,10 +60,33 @@ def test_a_virtual_wall_deep_inside_a_room_is_penalised(stub_scene):
     assert _inner_walls(metric, across_opening) > 0.05
 
 
+def test_only_a_wall_that_parts_the_room_is_an_inner_wall():
+    """An outline 0.25 m off into the room's own thick wall takes in a band of that wall along a whole side,
+    with floor on one side only: no inner wall. Drawn across the wall between two rooms it is one."""
+    image = draw_map((100, 170), [rect(10, 10, 85, 90), rect(85, 10, 160, 90)], wall_px=8)
+    evidence = compute_evidence(image, 0.05)
+    metric = ClassicalMetric(evidence)
+    assert evidence.wall[50, 81:90].all() and evidence.interior[50, 15:81].all() and evidence.interior[50, 90]
+    left = np.zeros(evidence.shape, bool)
+    left[15:86, 15:81] = True  # the left room up to its walls' faces
+    off = left.copy()
+    off[15:86, 81:86] = True  # ... its right side 5 px into the middle wall
+    across = left.copy()
+    across[15:86, 81:130] = True  # ... and on across the middle wall into the right room
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+    assert (cv2.erode(off.astype(np.uint8), disc) * metric._real_np).sum() > 150  # wall pixels inside it
+    assert _inner_walls(metric, left) == 0.0
+    assert _inner_walls(metric, off) == 0.0
+    assert _inner_walls(metric, across) > 0.2
+    thick = replace(metric, inner_sides_m=0.1)  # a 0.45 m wall has floor 0.1 m away on one side at most
+    assert _inner_walls(thick, across) < 0.05
+
+
 def _whole_window_penalties(metric: ClassicalMetric, labels: np.ndarray, window: tuple) -> tuple[float, float]:
     """The shape checks with every erosion on the whole window (the definition ``shape_penalties`` crops)."""
     u0, v0, u1, v1 = window
     real, virtual = metric._real_np[v0:v1, u0:u1], metric._virtual_np[v0:v1, u0:u1]
+    floor = metric.evidence.interior[v0:v1, u0:u1].astype(np.uint8)
     mpp = metric.evidence.metres_per_pixel
     disc = lambda r: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))  # noqa: E731
     r_in = max(2, int(round(metric.inner_m / mpp)))
@@ -69,7 +100,9 @@ def _whole_window_penalties(metric: ClassicalMetric, labels: np.ndarray, window:
         mask = (labels == k).astype(np.uint8)
         if not mask.any():
             continue
-        inside = int((cv2.erode(mask, inner) * real).sum())
+        core = cv2.erode(mask, inner)
+        parted = between_floor(core * floor, max(1, int(round(metric.inner_sides_m / mpp))))
+        inside = int((core * real * parted).sum())
         inside += int((cv2.erode(mask, inner_virtual) * virtual).sum())
         outline = int(mask.sum()) - int(cv2.erode(mask, np.ones((3, 3), np.uint8)).sum())
         walls += min(1.0, inside / max(outline, 1))
