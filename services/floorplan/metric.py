@@ -238,8 +238,11 @@ class ClassicalMetric:
             mask = (labels[rows, cols] == k).astype(np.uint8)
             area = int(mask.sum())
             core = cv2.erode(mask, inner)
-            floor = core * self._floor_np[v0:v1, u0:u1][rows, cols]
-            inside = int((core * real[rows, cols] * between_floor(floor, reach)).sum())
+            walled = core * real[rows, cols]
+            inside = 0
+            if walled.any():  # most rooms hold none: skip the floor test
+                floor = core * self._floor_np[v0:v1, u0:u1][rows, cols]
+                inside = int((walled * between_floor(floor, reach)).sum())
             if has_virtual:
                 inside += int((cv2.erode(mask, inner_virtual) * virtual[rows, cols]).sum())
             outline = area - int(cv2.erode(mask, np.ones((3, 3), np.uint8)).sum())
