@@ -175,7 +175,6 @@ class ClassicalMetric:
         # The boundary evidence on the half-pixel grids of the soft outlines (``between_pixels``), once per map.
         self._boundary = between_pixels(torch.as_tensor(boundary, dtype=torch.float32, device=self.device))
         real = ev.wall & ~ev.interior
-        self._floor_np = ev.interior.astype(np.uint8)
         virtual = ev.virtual if ev.virtual is not None else np.zeros_like(real)
         self._real_np = real.astype(np.uint8)
         self._virtual_np = (virtual & ~real).astype(np.uint8)
@@ -215,6 +214,7 @@ class ClassicalMetric:
         u0, v0, u1, v1 = window
         real = self._real_np[v0:v1, u0:u1]
         virtual = self._virtual_np[v0:v1, u0:u1]
+        interior = self.evidence.interior[v0:v1, u0:u1]
         has_virtual = bool(virtual.any())
         mpp = self.evidence.metres_per_pixel
         radius = max(1, int(round(self.neck_m / 2 / mpp)))
@@ -226,7 +226,7 @@ class ClassicalMetric:
         reach = max(1, int(round(self.inner_sides_m / mpp)))
         min_lobe = self.lobe_m2 / mpp**2
         # Each room is eroded in its box grown by the largest kernel radius (clipped to the window): inside it the
-        # erosions equal those of the whole window, at a fraction of the cost.
+        # erosions equal those of the whole window, at a fraction of the cost (the floor test reads the room only).
         pad = max(radius, r_virtual) + 1
         h, w = labels.shape
         necked = walls = 0.0
@@ -241,7 +241,7 @@ class ClassicalMetric:
             walled = core * real[rows, cols]
             inside = 0
             if walled.any():  # most rooms hold none: skip the floor test
-                floor = core * self._floor_np[v0:v1, u0:u1][rows, cols]
+                floor = core * interior[rows, cols]
                 inside = int((walled * between_floor(floor, reach)).sum())
             if has_virtual:
                 inside += int((cv2.erode(mask, inner_virtual) * virtual[rows, cols]).sum())
